@@ -1,0 +1,52 @@
+import json
+
+import pytest
+
+from uda_ros.errors import InputError
+from uda_ros.eval.report import render_markdown
+from uda_ros.eval.table import load_runs, markdown_table, write_table
+
+
+def _run(tmp_path, name, pseudo, adapted):
+    d = tmp_path / name
+    d.mkdir()
+    (d / "report.json").write_text(json.dumps({"pseudo_labels": pseudo, "adapted": adapted}))
+    return d
+
+
+def test_table_layout_average_and_relative_deltas(tmp_path):
+    a = _run(tmp_path, "scene_a", {"pt": 40.0, "mc": 50.0, "ir_g": 55.0, "ir_i": 52.0},
+             {"pt": 40.0, "mc": 45.0, "ir_g": 46.0, "ir_i": 47.0, "ir_gi": 48.0})
+    b = _run(tmp_path, "scene_b", {"pt": 30.0, "mc": 40.0, "ir_g": 38.0, "ir_i": 44.0},
+             {"pt": 30.0, "mc": 32.0, "ir_g": 33.0, "ir_i": 31.0, "ir_gi": 36.0})
+    rows = load_runs([a, b])
+    pseudo = markdown_table(rows, "pseudo_labels")
+    assert "| scene_a | 40.0 | 50.0 | +25.0% | **55.0** | +10.0% | 52.0 | +4.0% |" in pseudo
+    # average row: mc 45, ir_g 46.5 -> +3.3%, ir_i 48 -> +6.7% (best)
+    assert "| **average** | 35.0 | 45.0 | +28.6% | 46.5 | +3.3% | **48.0** | +6.7% |" in pseudo
+    adapted = markdown_table(rows, "adapted")
+    assert "IR_GI" in adapted and "| scene_b | 30.0 | 32.0 | +6.7% | 33.0 | +3.1% | 31.0 | -3.1% | **36.0** | +12.5% |" in adapted
+    text = write_table(rows, tmp_path / "table")
+    assert (tmp_path / "table" / "table.md").read_text().startswith(text)
+    assert (tmp_path / "table" / "adapted.png").stat().st_size > 1000
+
+
+def test_missing_strategy_shows_dash(tmp_path):
+    a = _run(tmp_path, "a", {"pt": 40.0, "mc": 50.0}, {"pt": 40.0})
+    b = _run(tmp_path, "b", {"pt": 40.0, "mc": 50.0, "ir_g": 60.0}, {"pt": 41.0})
+    text = markdown_table(load_runs([a, b]), "pseudo_labels")
+    assert "| a | 40.0 | **50.0** | +25.0% | – | – |" in text
+
+
+def test_bad_run_dirs(tmp_path):
+    with pytest.raises(InputError, match="no report.json"):
+        load_runs([tmp_path])
+    (tmp_path / "report.json").write_text("{not json")
+    with pytest.raises(InputError, match="not a valid report"):
+        load_runs([tmp_path])
+
+
+def test_report_markdown_bolds_best():
+    md = render_markdown({"pseudo_labels": {"pt": 40.0, "mc": 45.5}, "frames": {"adapt": 8, "test": 2, "integrated": 7},
+                          "timing_s": {"total": 3.0}}, ["miou.png"])
+    assert "| 40.0 | **45.5** |" in md and "8 adapt, 2 test, 7 integrated" in md and "![miou](miou.png)" in md

@@ -1,0 +1,51 @@
+"""uda-ros adapt: Y* -> semantic map -> Y^MC -> Y^IR -> fine-tuning, evaluated per strategy."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from uda_ros.constants import STRATEGIES
+from uda_ros.errors import InputError
+
+HELP = "adapt the model to a bag (PT, MC, IR_G, IR_I, IR_GI) and write RUNDIR/report.json"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bag", type=Path, help="contract bag (rosbag2 directory or .mcap) to adapt on")
+    p.add_argument("--test-bag", type=Path, help="second sequence to test on (default: last 20%% of BAG)")
+    p.add_argument("--voxel-size", type=float, default=0.05, help="TSDF voxel size in metres (default 0.05)")
+    p.add_argument("--strategies", default=",".join(STRATEGIES), help="comma list from " + ",".join(STRATEGIES))
+    p.add_argument("--segmenter", choices=("geometric", "sam", "oracle"), default="geometric",
+                   help="promptable instance segmenter for refinement (default geometric: no weights)")
+    p.add_argument("--sam-checkpoint", type=Path, help="Ultralytics SAM/SAM2/MobileSAM checkpoint for --segmenter sam")
+    p.add_argument("--labels-topic", help="take Y* from this mono8 topic of the bag instead of the network")
+    p.add_argument("--model", type=Path, help="source checkpoint (default: the committed default model)")
+    p.add_argument("--epochs", type=int, default=10, help="fine-tuning epochs (IR_GI runs half, default 10)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="run directory (report.json, report.md, figures)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uda_ros.pipeline.adapt import AdaptConfig, run_adapt
+
+    if args.segmenter == "sam" and args.sam_checkpoint is None:
+        raise InputError("--segmenter sam needs --sam-checkpoint FILE (no weights are downloaded)")
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise InputError("--device cuda: no CUDA device is available")
+    cfg = AdaptConfig(
+        bag=args.bag, out=args.out, test_bag=args.test_bag, voxel_size=args.voxel_size,
+        strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
+        segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, labels_topic=args.labels_topic,
+        model=args.model, epochs=args.epochs, device=args.device, seed=args.seed,
+    )
+    report = run_adapt(cfg)
+    summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}
+    print(json.dumps(summary, indent=2))
+    print(f"report: {args.out / 'report.json'}")
+    return 0

@@ -1,0 +1,46 @@
+"""`uda-ros`: the one command-line entry point (shared/CONTRACT.md section 3).
+
+Each subcommand lives in its own module `uda_ros.cli.<name>` exposing HELP, add_arguments(parser)
+and run(args) -> int. Modules import their heavy dependencies (torch, open3d) inside run(), so
+`uda-ros --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from uda_ros.errors import InputError
+
+SUBCOMMANDS = ("sim", "scannet2bag", "pretrain", "adapt", "table", "info")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="uda-ros",
+        description="Instance-guided unsupervised domain adaptation of semantic segmentation.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"uda_ros.cli.{name.replace('-', '_')}")
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except InputError as exc:
+        print(f"uda-ros {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"uda-ros {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

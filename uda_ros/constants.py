@@ -1,0 +1,63 @@
+"""The one place for label-space and interface constants (NYU40, palette, contract topics)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: NYU40 class names, index = NYU40 id. Id 0 is "unlabeled" and is ignored by losses and metrics.
+NYU40_NAMES: tuple[str, ...] = (
+    "unlabeled",
+    "wall", "floor", "cabinet", "bed", "chair", "sofa", "table", "door", "window", "bookshelf",
+    "picture", "counter", "blinds", "desk", "shelves", "curtain", "dresser", "pillow", "mirror",
+    "floor mat", "clothes", "ceiling", "books", "refrigerator", "television", "paper", "towel",
+    "shower curtain", "box", "whiteboard", "person", "night stand", "toilet", "sink", "lamp",
+    "bathtub", "bag", "otherstructure", "otherfurniture", "otherprop",
+)
+
+NUM_CLASSES = 41  # network outputs: ids 0..40; id 0 is never a training target
+IGNORE_ID = 0
+
+#: ScanNet's NYU40 colour palette (util.py create_color_palette), index = NYU40 id.
+NYU40_PALETTE = np.array(
+    [
+        (0, 0, 0), (174, 199, 232), (152, 223, 138), (31, 119, 180), (255, 187, 120),
+        (188, 189, 34), (140, 86, 75), (255, 152, 150), (214, 39, 40), (197, 176, 213),
+        (148, 103, 189), (196, 156, 148), (23, 190, 207), (178, 76, 76), (247, 182, 210),
+        (66, 188, 102), (219, 219, 141), (140, 57, 197), (202, 185, 52), (51, 176, 203),
+        (200, 54, 131), (92, 193, 61), (78, 71, 183), (172, 114, 82), (255, 127, 14),
+        (91, 163, 138), (153, 98, 156), (140, 153, 101), (158, 218, 229), (100, 125, 154),
+        (178, 127, 135), (120, 185, 128), (146, 111, 194), (44, 160, 44), (112, 128, 144),
+        (96, 207, 209), (227, 119, 194), (213, 92, 176), (94, 106, 211), (82, 84, 163),
+        (100, 85, 144),
+    ],
+    dtype=np.uint8,
+)
+
+NYU40_ID = {name: i for i, name in enumerate(NYU40_NAMES)}
+
+
+def colorize(labels: np.ndarray) -> np.ndarray:
+    """NYU40 id image (H, W) -> RGB picture (H, W, 3) in the ScanNet palette."""
+    return NYU40_PALETTE[np.clip(labels, 0, NUM_CLASSES - 1)]
+
+
+# --- contract topics (shared/CONTRACT.md sections 1-2) ---------------------------------------
+TOPIC_COLOR = "/camera/color/image_raw"
+TOPIC_COLOR_COMPRESSED = "/camera/color/image_raw/compressed"
+TOPIC_DEPTH = "/camera/depth/image_raw"
+TOPIC_CAMERA_INFO = "/camera/color/camera_info"
+TOPIC_POSE = "/camera/pose"
+TOPIC_SEMANTIC_GT = "/camera/semantic/ground_truth"
+TOPIC_INSTANCE_GT = "/camera/instance/ground_truth"
+
+TOPIC_PREDICTION = "/uda/labels/prediction"
+TOPIC_MULTIVIEW = "/uda/labels/multiview"
+TOPIC_REFINED_GRID = "/uda/labels/refined/grid"
+TOPIC_REFINED_INFORMED = "/uda/labels/refined/informed"
+TOPIC_MODEL_UPDATE = "/uda/model/update"
+
+FRAME_ID_MAP = "map"
+FRAME_ID_CAMERA = "camera_color_optical_frame"
+
+#: Adaptation strategies in report order (shared/CONTRACT.md section 4).
+STRATEGIES: tuple[str, ...] = ("pt", "mc", "ir_g", "ir_i", "ir_gi")

@@ -1,0 +1,92 @@
+"""Pictures people look at: label grids in the NYU40 palette and mIoU plots."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from uda_ros.constants import NYU40_NAMES, NYU40_PALETTE, colorize
+from uda_ros.io.atomic import atomic_path
+
+
+def label_grid(rows: Sequence[Mapping[str, np.ndarray]], path: str | Path, *, title: str | None = None) -> Path:
+    """Write a grid with one row per frame and one column per entry (e.g. rgb | Y* | Y^MC | GT).
+
+    Entries named "rgb" are shown as images, everything else as NYU40 labels; a legend lists the
+    classes that appear in any label panel.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    if not rows:
+        raise ValueError("label_grid needs at least one row")
+    columns = list(rows[0].keys())
+    h, w = next(iter(rows[0].values())).shape[:2]
+    panel_w = 2.2
+    fig, axes = plt.subplots(
+        len(rows), len(columns), figsize=(panel_w * len(columns), panel_w * h / w * len(rows) + 1.0), squeeze=False
+    )
+    seen: set[int] = set()
+    for r, row in enumerate(rows):
+        for c, name in enumerate(columns):
+            ax = axes[r][c]
+            img = row[name]
+            if name == "rgb":
+                ax.imshow(img)
+            else:
+                seen.update(int(v) for v in np.unique(img) if v > 0)
+                ax.imshow(colorize(img))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(name, fontsize=9)
+    handles = [Patch(color=NYU40_PALETTE[i] / 255.0, label=NYU40_NAMES[i]) for i in sorted(seen)]
+    fig.legend(handles=handles, loc="lower center", ncol=min(8, max(1, len(handles))), fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(handles) // 8), 1, 0.97 if title else 1))
+    return _save(fig, path)
+
+
+def strategy_bars(groups: Mapping[str, Mapping[str, float]], path: str | Path, *, ylabel: str = "mIoU %",
+                  title: str | None = None) -> Path:
+    """Grouped bars: one group per key of `groups` (e.g. a scene), one bar per strategy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(groups)
+    strategies = list(dict.fromkeys(s for g in groups.values() for s in g))
+    x = np.arange(len(names))
+    width = 0.8 / max(1, len(strategies))
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(names) * max(1, len(strategies)) * 0.35 + 2), 3.2))
+    for i, s in enumerate(strategies):
+        vals = [groups[n].get(s, np.nan) for n in names]
+        bars = ax.bar(x + (i - (len(strategies) - 1) / 2) * width, vals, width, label=s.upper())
+        ax.bar_label(bars, fmt="%.1f", fontsize=6, padding=1)
+    ax.set_xticks(x, names)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    finite = [v for g in groups.values() for v in g.values() if np.isfinite(v)]
+    if finite:
+        ax.set_ylim(max(0.0, min(finite) - 10), min(100.0, max(finite) + 8))
+    ax.legend(fontsize=7, ncol=len(strategies), loc="upper left")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130, format=path.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    return path

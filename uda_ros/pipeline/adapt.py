@@ -1,0 +1,220 @@
+"""`uda-ros adapt`: the whole method offline on one bag (shared/CONTRACT.md sections 3-4).
+
+Pass 1 streams the adapt frames: the network (or a label topic) gives Y*, which is fused with
+depth and pose into the semantic TSDF. Pass 2 streams them again: Y^MC is rendered from the
+finished map at each pose and refined into Y^IR. Then one copy of the source model is fine-tuned
+per strategy and every model is evaluated on the test frames.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from uda_ros.constants import STRATEGIES
+from uda_ros.errors import InputError
+from uda_ros.frames import Frame
+from uda_ros.io.bag_reader import BagReader
+from uda_ros.io.topics import BagTopics
+from uda_ros.pipeline.stages import (
+    FinetuneConfig,
+    evaluate_models,
+    finetune,
+    label_sets_needed,
+    make_refiners,
+    pseudo_label_quality,
+)
+
+
+@dataclass
+class AdaptConfig:
+    bag: Path
+    out: Path
+    test_bag: Path | None = None
+    voxel_size: float = 0.05
+    strategies: tuple[str, ...] = STRATEGIES
+    segmenter: str = "geometric"
+    sam_checkpoint: Path | None = None
+    labels_topic: str | None = None
+    model: Path | None = None  # checkpoint; None = the committed default
+    epochs: int = 10
+    lr: float = 1e-5
+    batch_size: int = 4
+    device: str = "cpu"
+    seed: int = 0
+    adapt_fraction: float = 0.8
+    grid_spacing: int = 32
+    min_area_frac: float = 0.001
+    figure_rows: int = 4
+    topics: BagTopics = field(default_factory=BagTopics)
+
+    def validate(self) -> None:
+        unknown = [s for s in self.strategies if s not in STRATEGIES]
+        if unknown or not self.strategies:
+            raise InputError(f"--strategies: unknown or empty '{','.join(unknown)}' (choose from {','.join(STRATEGIES)})")
+        if not self.voxel_size > 0:
+            raise InputError(f"--voxel-size must be > 0, got {self.voxel_size}")
+        if self.epochs < 1:
+            raise InputError(f"--epochs must be >= 1, got {self.epochs}")
+
+
+class Stopwatch:
+    """Accumulated wall time per stage, for report.json timing_s."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def add(self, stage: str, t0: float) -> None:
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t0
+
+
+def _take(reader: BagReader, frames: range, desc: str) -> Iterator[Frame]:
+    """Frames of `reader` whose index is in `frames` (a contiguous range), streamed with a progress bar."""
+    it = itertools.islice(iter(reader), frames.start, frames.stop)
+    return tqdm(it, total=len(frames), desc=desc, unit="frame")
+
+
+def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
+    """Runs every requested strategy and writes report.json, report.md and figures into cfg.out."""
+    import torch
+
+    from uda_ros.eval.figures import label_grid, strategy_bars
+    from uda_ros.eval.report import render_markdown, write_json, write_text
+    from uda_ros.mapping.config import MapConfig
+    from uda_ros.mapping.label_renderer import LabelRenderer
+    from uda_ros.mapping.semantic_tsdf import SemanticTSDF
+    from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
+    from uda_ros.models.predictor import Predictor
+
+    cfg.validate()
+    torch.manual_seed(cfg.seed)
+    clock = Stopwatch()
+    t_total = time.perf_counter()
+    gt_topic = cfg.topics.semantic_gt
+    extra = [cfg.labels_topic] if cfg.labels_topic and cfg.labels_topic != gt_topic else []
+    reader = BagReader(cfg.bag, cfg.topics, label_topics=extra)
+    if cfg.labels_topic == gt_topic and not reader.has_semantic_gt:
+        raise InputError(f"{cfg.bag}: --labels-topic {cfg.labels_topic} is not in the bag")
+    if cfg.test_bag is not None:
+        test_reader = BagReader(cfg.test_bag, cfg.topics)
+        adapt_idx, test_idx = range(len(reader)), range(len(test_reader))
+    else:
+        test_reader = reader
+        n_adapt = int(round(len(reader) * cfg.adapt_fraction))
+        adapt_idx, test_idx = range(n_adapt), range(n_adapt, len(reader))
+    if len(adapt_idx) == 0:
+        raise InputError(f"{cfg.bag}: no frames to adapt on")
+
+    model_path = Path(cfg.model) if cfg.model else default_checkpoint_path()
+    source_model, model_meta = load_checkpoint(model_path, device=cfg.device)
+    predictor = Predictor(source_model, device=cfg.device)
+
+    def y_star(frame: Frame) -> np.ndarray:
+        if cfg.labels_topic is None:
+            return predictor.predict(frame.rgb)
+        if cfg.labels_topic == gt_topic:
+            return frame.semantic_gt
+        return frame.labels[cfg.labels_topic]
+
+    # Pass 1: Y* for every adapt frame, fused into the map. Y* is kept (uint8, small) for pass 2.
+    tsdf = SemanticTSDF(MapConfig(voxel_size=cfg.voxel_size))
+    y_stars: list[np.ndarray] = []
+    integrated = 0
+    for frame in _take(reader, adapt_idx, "segment+integrate"):
+        t0 = time.perf_counter()
+        y_stars.append(y_star(frame))
+        clock.add("segment", t0)
+        t0 = time.perf_counter()
+        integrated += bool(tsdf.integrate_frame(frame, y_stars[-1]))
+        clock.add("integrate", t0)
+
+    # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR.
+    refiners = make_refiners(label_sets_needed(cfg.strategies), cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint,
+                             device=cfg.device, grid_spacing=cfg.grid_spacing, min_area_frac=cfg.min_area_frac)
+    renderer = LabelRenderer(tsdf)
+    images: list[np.ndarray] = []
+    gts: list[np.ndarray | None] = []
+    sets: dict[str, list[np.ndarray]] = {"pt": y_stars, "mc": [], **{n: [] for n in refiners}}
+    for frame in _take(reader, adapt_idx, "render+refine"):
+        t0 = time.perf_counter()
+        # No pose, no view of the map: an all-unlabeled Y^MC, from which training learns nothing.
+        y_mc = (renderer.render(frame.intrinsics, frame.pose).labels if frame.pose is not None
+                else np.zeros(frame.rgb.shape[:2], np.uint8))
+        sets["mc"].append(y_mc)
+        clock.add("render", t0)
+        t0 = time.perf_counter()
+        for name, refine in refiners.items():
+            sets[name].append(refine(frame, y_mc))
+        clock.add("refine", t0)
+        images.append(frame.rgb)
+        gts.append(frame.semantic_gt)
+
+    report: dict[str, Any] = {}
+    per_class: dict[str, dict] = {"pseudo_labels": {}, "adapted": {}}
+    if all(g is not None for g in gts):
+        report["pseudo_labels"], per_class["pseudo_labels"] = pseudo_label_quality(sets, gts)
+
+    # One copy of the source model fine-tuned per strategy; every model evaluated on the test frames.
+    models = {"pt": source_model}
+    ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device)
+    t0 = time.perf_counter()
+    for strategy in cfg.strategies:
+        if strategy != "pt":
+            models[strategy] = finetune(copy.deepcopy(source_model), images, sets, strategy, ftcfg)
+    clock.add("train", t0)
+    t0 = time.perf_counter()
+    evaluation = evaluate_models({s: Predictor(m, device=cfg.device) for s, m in models.items()},
+                                 _take(test_reader, test_idx, "evaluate"), figure_rows=cfg.figure_rows,
+                                 figure_every=max(1, len(test_idx) // cfg.figure_rows))
+    clock.add("evaluate", t0)
+    if evaluation.miou:
+        report["adapted"] = {s: evaluation.miou[s] for s in cfg.strategies if s in evaluation.miou}
+        per_class["adapted"] = evaluation.per_class
+    clock.seconds["total"] = time.perf_counter() - t_total
+
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    figures = [label_grid(_pseudo_label_rows(images, sets, gts, cfg.figure_rows), cfg.out / "pseudo_labels.png",
+                          title="Adapt frames: rgb | Y* | Y^MC | Y^IR | GT").name]
+    if evaluation.figure_rows:
+        figures.append(label_grid(evaluation.figure_rows, cfg.out / "adapted.png",
+                                  title="Test frames: prediction of each adapted model").name)
+    groups = {name: report[key] for key, name in (("pseudo_labels", "pseudo-labels"), ("adapted", "adapted"))
+              if report.get(key)}
+    if groups:
+        figures.append(strategy_bars(groups, cfg.out / "miou.png", title="mIoU per strategy").name)
+
+    report["per_class"] = per_class
+    report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": integrated}
+    report["config"] = _config_dict(cfg, model_path, model_meta)
+    report["timing_s"] = {k: round(v, 2) for k, v in clock.seconds.items()}
+    write_json(cfg.out / "report.json", report)
+    write_text(cfg.out / "report.md", render_markdown(report, figures))
+    return report
+
+
+def _pseudo_label_rows(images, sets, gts, n_rows: int) -> list[dict[str, np.ndarray]]:
+    titles = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
+    step = max(1, len(images) // n_rows)
+    rows = []
+    for i in range(0, len(images), step)[:n_rows]:
+        row = {"rgb": images[i], **{titles[k]: v[i] for k, v in sets.items()}}
+        if gts[i] is not None:
+            row["GT"] = gts[i]
+        rows.append(row)
+    return rows
+
+
+def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict) -> dict[str, Any]:
+    d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
+    d["strategies"] = list(cfg.strategies)
+    d["model"] = str(model_path) if cfg.labels_topic is None else None
+    d["model_name"] = model_meta.get("model_name")
+    return d

@@ -1,0 +1,132 @@
+"""Pipeline stages shared by the offline `uda-ros adapt` run and the ROS 2 nodes.
+
+Both must give the same numbers on the same bag and seeds, so the glue between the core
+modules (which refiner for which strategy, how a strategy's training set is built, how models
+are evaluated) lives here once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from uda_ros.eval.metrics import ConfusionMatrix
+from uda_ros.frames import Frame
+
+#: Which pseudo-label sets each strategy trains on (pt trains on nothing).
+TRAINING_LABELS: dict[str, tuple[str, ...]] = {"mc": ("mc",), "ir_g": ("ir_g",), "ir_i": ("ir_i",),
+                                                "ir_gi": ("ir_g", "ir_i")}
+#: Refined label sets and the prompting strategy that makes each.
+REFINED_SETS = {"ir_g": "grid", "ir_i": "informed"}
+
+
+def label_sets_needed(strategies: Iterable[str]) -> list[str]:
+    """Refined label sets (ir_g, ir_i) that training or pseudo-label evaluation of `strategies` needs."""
+    wanted = {s for strategy in strategies for s in TRAINING_LABELS.get(strategy, ())} | set(strategies)
+    return [n for n in REFINED_SETS if n in wanted]
+
+
+def epochs_for(strategy: str, epochs: int) -> int:
+    """IR_GI sees every image twice per epoch (once per label set), so it runs half the epochs."""
+    return max(1, epochs // 2) if strategy == "ir_gi" else epochs
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    epochs: int = 10
+    lr: float = 1e-5
+    batch_size: int = 4
+    seed: int = 0
+    device: str = "cpu"
+
+
+RefineFn = Callable[[Frame, np.ndarray], np.ndarray]
+
+
+def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_checkpoint: Path | None = None,
+                  device: str = "cpu", grid_spacing: int = 32, min_area_frac: float = 0.001) -> dict[str, RefineFn]:
+    """{"ir_g": fn(frame, y_mc) -> Y^IR, "ir_i": ...} for the requested refined label sets."""
+    sets = [s for s in sets if s in REFINED_SETS]
+    if not sets:
+        return {}
+    from uda_ros.refine.refine import RefineConfig, refine_grid, refine_informed
+    from uda_ros.refine.segmenters import make_segmenter
+
+    kwargs = {"checkpoint": sam_checkpoint, "device": device} if segmenter == "sam" else {}
+    seg = make_segmenter(segmenter, **kwargs)
+    rcfg = RefineConfig(grid_spacing=grid_spacing, min_area_frac=min_area_frac)
+    fns = {"grid": refine_grid, "informed": refine_informed}
+
+    def bind(fn) -> RefineFn:
+        return lambda frame, y_mc: fn(frame.rgb, y_mc, seg, rcfg, depth=frame.depth,
+                                      intrinsics=frame.intrinsics, instance_gt=frame.instance_gt)
+
+    return {n: bind(fns[REFINED_SETS[n]]) for n in sets}
+
+
+def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
+             cfg: FinetuneConfig, *, checkpoint_path: Path | None = None, log=print):
+    """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
+
+    labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`.
+    """
+    from uda_ros.train.datasets import LabeledImages
+    from uda_ros.train.trainer import TrainConfig, train
+    from uda_ros.train.transforms import train_transform
+
+    sets = TRAINING_LABELS[strategy]
+    # Interleaved so that IR_GI shows each image with both label sets within one epoch.
+    xs = [img for i, img in enumerate(images) for _ in sets]
+    ys = [labels[s][i] for i in range(len(images)) for s in sets]
+    dataset = LabeledImages(xs, ys, train_transform())
+    tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed)
+    train(model, dataset, tcfg, device=cfg.device, progress=True, checkpoint_path=checkpoint_path, log=log)
+    return model.eval()
+
+
+@dataclass
+class Evaluation:
+    """mIoU % per model on labelled test frames, per-class IoUs and a few rows for a figure."""
+
+    miou: dict[str, float] = field(default_factory=dict)
+    per_class: dict[str, dict[str, float]] = field(default_factory=dict)
+    figure_rows: list[dict[str, np.ndarray]] = field(default_factory=list)
+    frames: int = 0
+
+
+def evaluate_models(predictors: Mapping[str, object], frames: Iterable[Frame], *, figure_rows: int = 4,
+                    figure_every: int = 1) -> Evaluation:
+    """Runs every predictor on every frame that has ground truth and accumulates one confusion per model."""
+    cms = {name: ConfusionMatrix() for name in predictors}
+    result = Evaluation()
+    for i, frame in enumerate(frames):
+        if frame.semantic_gt is None:
+            continue
+        preds = {name: p.predict(frame.rgb) for name, p in predictors.items()}
+        for name, pred in preds.items():
+            cms[name].update(pred, frame.semantic_gt)
+        if i % figure_every == 0 and len(result.figure_rows) < figure_rows:
+            result.figure_rows.append({"rgb": frame.rgb, **{n.upper(): p for n, p in preds.items()},
+                                       "GT": frame.semantic_gt})
+        result.frames += 1
+    for name, cm in cms.items():
+        if cm.counts.sum():
+            result.miou[name] = round(cm.miou(), 2)
+            result.per_class[name] = cm.per_class()
+    return result
+
+
+def pseudo_label_quality(label_sets: Mapping[str, list[np.ndarray]], gts: list[np.ndarray]
+                         ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+    """mIoU % and per-class IoU of each pseudo-label set against ground truth."""
+    miou, per_class = {}, {}
+    for name, labels in label_sets.items():
+        cm = ConfusionMatrix()
+        for y, gt in zip(labels, gts, strict=True):
+            cm.update(y, gt)
+        miou[name] = round(cm.miou(), 2)
+        per_class[name] = cm.per_class()
+    return miou, per_class

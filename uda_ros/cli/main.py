@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 from uda_ros.errors import InputError
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format=f"uda-ros {args.command}: %(levelname)s: %(message)s")
     try:
         return int(args._run(args) or 0)
     except InputError as exc:

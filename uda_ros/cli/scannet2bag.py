@@ -1,0 +1,62 @@
+"""`uda-ros scannet2bag`: convert a ScanNet scene into a sensor bag (shared/CONTRACT.md section 3).
+
+    uda-ros scannet2bag --sens X.sens --labels X_2d-label-filt.zip --label-map scannetv2-labels.combined.tsv
+                        --out BAGDIR [--size 320x240]
+    uda-ros scannet2bag --scannet-dir EXPORTED_SCENE_DIR [--label-map TSV] --out BAGDIR [--size 320x240]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from uda_ros.errors import InputError
+
+HELP = "convert a ScanNet scene (.sens + 2D labels, or an exported scene folder) into a sensor bag"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'320x240' -> (320, 240)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
+    return w, h
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--sens", metavar="X.sens", help="ScanNet .sens recording (version 4)")
+    source.add_argument(
+        "--scannet-dir",
+        metavar="DIR",
+        help="scene exported by ScanNet's reader.py: color/, depth/, pose/, intrinsic/, label-filt/",
+    )
+    parser.add_argument("--labels", metavar="ZIP", help="<scene>_2d-label-filt.zip with raw ScanNet ids (with --sens)")
+    parser.add_argument(
+        "--label-map", metavar="TSV",
+        help="scannetv2-labels.combined.tsv mapping raw ids to NYU40; with --scannet-dir, label-filt/ then "
+        "holds raw ids (without it, label-filt/ is read as NYU40 ids)",
+    )
+    parser.add_argument(
+        "--out", required=True, metavar="BAGDIR", help="rosbag2 directory to write (replaced if present)"
+    )
+    parser.add_argument(
+        "--size", type=parse_size, default=(320, 240), metavar="WxH", help="output image size (default 320x240)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from uda_ros.io.scannet_convert import convert_exported, convert_sens
+
+    if args.sens is not None:
+        stats = convert_sens(
+            args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size
+        )
+    else:
+        if args.labels is not None:
+            raise InputError("--labels is for --sens; an exported scene keeps its labels in label-filt/")
+        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, size=args.size)
+    print(f"{args.out}: {stats.frames} frames ({stats.frames_with_pose} with a pose), {args.size[0]}x{args.size[1]}")
+    return 0

@@ -31,6 +31,7 @@ from uda_ros.pipeline.stages import (
     label_sets_needed,
     make_refiners,
     pseudo_label_quality,
+    write_run_report,
 )
 
 
@@ -86,8 +87,6 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     """Runs every requested strategy and writes report.json, report.md and figures into cfg.out."""
     import torch
 
-    from uda_ros.eval.figures import label_grid, strategy_bars
-    from uda_ros.eval.report import render_markdown, write_json, write_text
     from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF
@@ -180,36 +179,13 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         per_class["adapted"] = evaluation.per_class
     clock.seconds["total"] = time.perf_counter() - t_total
 
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    figures = [label_grid(_pseudo_label_rows(images, sets, gts, cfg.figure_rows), cfg.out / "pseudo_labels.png",
-                          title="Adapt frames: rgb | Y* | Y^MC | Y^IR | GT").name]
-    if evaluation.figure_rows:
-        figures.append(label_grid(evaluation.figure_rows, cfg.out / "adapted.png",
-                                  title="Test frames: prediction of each adapted model").name)
-    groups = {name: report[key] for key, name in (("pseudo_labels", "pseudo-labels"), ("adapted", "adapted"))
-              if report.get(key)}
-    if groups:
-        figures.append(strategy_bars(groups, cfg.out / "miou.png", title="mIoU per strategy").name)
-
     report["per_class"] = per_class
     report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": integrated}
     report["config"] = _config_dict(cfg, model_path, model_meta)
     report["timing_s"] = {k: round(v, 2) for k, v in clock.seconds.items()}
-    write_json(cfg.out / "report.json", report)
-    write_text(cfg.out / "report.md", render_markdown(report, figures))
+    write_run_report(cfg.out, report, images=images, label_sets=sets, gts=gts, evaluation=evaluation,
+                     figure_rows=cfg.figure_rows)
     return report
-
-
-def _pseudo_label_rows(images, sets, gts, n_rows: int) -> list[dict[str, np.ndarray]]:
-    titles = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
-    step = max(1, len(images) // n_rows)
-    rows = []
-    for i in range(0, len(images), step)[:n_rows]:
-        row = {"rgb": images[i], **{titles[k]: v[i] for k, v in sets.items()}}
-        if gts[i] is not None:
-            row["GT"] = gts[i]
-        rows.append(row)
-    return rows
 
 
 def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict) -> dict[str, Any]:

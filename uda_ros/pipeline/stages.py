@@ -68,22 +68,24 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
 
 
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
-             cfg: FinetuneConfig, *, checkpoint_path: Path | None = None, log=print):
+             cfg: FinetuneConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print):
     """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
 
     labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`.
     """
-    from uda_ros.train.datasets import LabeledImages
+    from uda_ros.train.datasets import LabeledImages, resize_pair
     from uda_ros.train.trainer import TrainConfig, train
     from uda_ros.train.transforms import train_transform
 
     sets = TRAINING_LABELS[strategy]
+    size = getattr(model, "input_size", None)  # fine-tune at the resolution the network was trained at
     # Interleaved so that IR_GI shows each image with both label sets within one epoch.
-    xs = [img for i, img in enumerate(images) for _ in sets]
-    ys = [labels[s][i] for i in range(len(images)) for s in sets]
+    pairs = [resize_pair(images[i], labels[s][i], size) for i in range(len(images)) for s in sets]
+    xs = [x for x, _ in pairs]
+    ys = [y for _, y in pairs]
     dataset = LabeledImages(xs, ys, train_transform())
     tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed)
-    train(model, dataset, tcfg, device=cfg.device, progress=True, checkpoint_path=checkpoint_path, log=log)
+    train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log)
     return model.eval()
 
 
@@ -130,3 +132,41 @@ def pseudo_label_quality(label_sets: Mapping[str, list[np.ndarray]], gts: list[n
         miou[name] = round(cm.miou(), 2)
         per_class[name] = cm.per_class()
     return miou, per_class
+
+
+def write_run_report(out: Path, report: dict, *, images: list[np.ndarray], label_sets: Mapping[str, list[np.ndarray]],
+                     gts: list[np.ndarray | None], evaluation: Evaluation, figure_rows: int = 4) -> Path:
+    """report.json, report.md and the figures beside them (shared/CONTRACT.md section 4); returns report.json.
+
+    `report` holds the results (pseudo_labels, adapted, per_class, frames, config, timing_s) already.
+    """
+    from uda_ros.eval.figures import label_grid, strategy_bars
+    from uda_ros.eval.report import render_markdown, write_json, write_text
+
+    out.mkdir(parents=True, exist_ok=True)
+    figures = []
+    if images:
+        figures.append(label_grid(_pseudo_label_rows(images, label_sets, gts, figure_rows), out / "pseudo_labels.png",
+                                  title="Adapt frames: rgb | Y* | Y^MC | Y^IR | GT").name)
+    if evaluation.figure_rows:
+        figures.append(label_grid(evaluation.figure_rows, out / "adapted.png",
+                                  title="Test frames: prediction of each adapted model").name)
+    groups = {name: report[key] for key, name in (("pseudo_labels", "pseudo-labels"), ("adapted", "adapted"))
+              if report.get(key)}
+    if groups:
+        figures.append(strategy_bars(groups, out / "miou.png", title="mIoU per strategy").name)
+    path = write_json(out / "report.json", report)
+    write_text(out / "report.md", render_markdown(report, figures))
+    return path
+
+
+def _pseudo_label_rows(images, label_sets, gts, n_rows: int) -> list[dict[str, np.ndarray]]:
+    titles = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
+    step = max(1, len(images) // n_rows)
+    rows = []
+    for i in range(0, len(images), step)[:n_rows]:
+        row = {"rgb": images[i], **{titles.get(k, k): v[i] for k, v in label_sets.items()}}
+        if gts[i] is not None:
+            row["GT"] = gts[i]
+        rows.append(row)
+    return rows

@@ -1,0 +1,130 @@
+"""uda-ros pretrain: train the source model on simulated source rooms and/or labelled bags."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from uda_ros.errors import InputError
+
+HELP = "train the source model (simulated source rooms and/or bags with ground truth) and write a checkpoint"
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """'0-23', '0,2,5-7' or 'none' -> seeds."""
+    if text.strip().lower() in ("", "none"):
+        return ()
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            seeds += range(int(lo), int(hi or lo) + 1)
+    except ValueError:
+        raise InputError(f"seeds {text!r}: expected e.g. 0-23 or 0,2,5-7 or none") from None
+    if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise InputError(f"seeds {text!r}: seeds must be >= 0 and distinct")
+    return tuple(seeds)
+
+
+def format_seeds(seeds) -> str:
+    """(0, 1, 2, 3) -> '0-3' (the inverse of parse_seeds for a range)."""
+    seeds = list(seeds)
+    if len(seeds) > 1 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds)) or "none"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'320x240' -> (320, 240)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"size {text!r}: expected WIDTHxHEIGHT, e.g. 320x240") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise InputError(f"size {text!r}: width and height must be in 16..4096")
+    return w, h
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from uda_ros.models.registry import DEFAULT_MODEL, MODEL_NAMES
+    from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS, TARGET_EVAL_SEEDS
+
+    train, source, target = (format_seeds(s) for s in (SOURCE_TRAIN_SEEDS, SOURCE_EVAL_SEEDS, TARGET_EVAL_SEEDS))
+    p.add_argument("--sim-seeds", default=train, metavar="SEEDS",
+                   help=f"source-domain sim rooms to train on, e.g. 0-3,7 or none (default {train})")
+    p.add_argument("--frames-per-scene", type=int, default=100, help="frames per sim room and sequence (default 100)")
+    p.add_argument("--sequences", type=int, default=1, help="trajectories per sim room (default 1)")
+    p.add_argument("--sim-period", type=float, default=0.3, metavar="SECONDS",
+                   help="time between training frames along a sim scan (default 0.3: about one loop "
+                        "of the room per 100 frames)")
+    p.add_argument("--bag", type=Path, action="append", default=[],
+                   help="contract bag with /camera/semantic/ground_truth to train on (repeatable)")
+    p.add_argument("--bag-every", type=int, default=1, help="use every n-th frame of the bags (default 1)")
+    p.add_argument("--model", choices=MODEL_NAMES, default=DEFAULT_MODEL, help=f"network (default {DEFAULT_MODEL})")
+    p.add_argument("--epochs", type=int, default=10, help="training epochs (default 10)")
+    p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate, poly-decayed (default 5e-4)")
+    p.add_argument("--batch-size", type=int, default=4, help="batch size (default 4)")
+    p.add_argument("--size", default="320x240", metavar="WxH",
+                   help="image size every frame is resampled to (default 320x240)")
+    p.add_argument("--crop", metavar="WxH", help="random training crop WIDTHxHEIGHT (default: whole images)")
+    p.add_argument("--scale", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                   help="random rescale range before the crop, e.g. 0.75 1.25 (needs --crop)")
+    p.add_argument("--eval-source-seeds", default=source, metavar="SEEDS",
+                   help=f"held-out source sim rooms to measure mIoU on (default {source})")
+    p.add_argument("--eval-target-seeds", default=target, metavar="SEEDS",
+                   help=f"target sim rooms to measure mIoU on (default {target})")
+    p.add_argument("--eval-frames", type=int, default=30, help="frames per evaluation room, 1 s apart (default 30)")
+    p.add_argument("--half", action="store_true", help="store float16 parameters (half the file size)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--threads", type=int, default=2,
+                   help="CPU threads for torch (default 2; OpenMP waits passively unless OMP_WAIT_POLICY is set, see uda_ros/__init__.py)")
+    p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.pt)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from uda_ros.train.pretrain import PretrainConfig, pretrain
+    from uda_ros.train.trainer import TrainConfig
+
+    for name in ("frames_per_scene", "sequences", "bag_every", "epochs", "batch_size", "eval_frames", "threads"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name.replace('_', '-')} must be >= 1")
+    if not args.sim_period > 0:
+        raise InputError("--sim-period must be > 0")
+    if args.scale and args.crop is None:
+        raise InputError("--scale needs --crop (a batch needs one image size)")
+    if args.scale and not 0 < args.scale[0] <= args.scale[1]:
+        raise InputError("--scale LOW HIGH needs 0 < LOW <= HIGH")
+    seeds = parse_seeds(args.sim_seeds)
+    if not seeds and not args.bag:
+        raise InputError("no training data: give --sim-seeds and/or --bag")
+    for bag in args.bag:
+        if not bag.exists():
+            raise InputError(f"{bag}: no such bag (file or directory)")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device cuda: no CUDA device is available")
+    torch.set_num_threads(args.threads)
+    cfg = PretrainConfig(
+        sim_seeds=seeds,
+        frames_per_scene=args.frames_per_scene,
+        sequences=args.sequences,
+        sim_period_s=args.sim_period,
+        bags=tuple(args.bag),
+        bag_every=args.bag_every,
+        model=args.model,
+        size=parse_size(args.size),
+        crop=parse_size(args.crop) if args.crop else None,
+        scale=tuple(args.scale) if args.scale else None,
+        train=TrainConfig(lr=args.lr, batch_size=args.batch_size, epochs=args.epochs, seed=args.seed, schedule="poly"),
+        eval_source_seeds=parse_seeds(args.eval_source_seeds),
+        eval_target_seeds=parse_seeds(args.eval_target_seeds),
+        eval_frames_per_scene=args.eval_frames,
+        half=args.half,
+        device=args.device,
+    )
+    result = pretrain(cfg, args.out)
+    print(f"images: {result.images}; train {result.train.images_per_s:.2f} images/s; "
+          + "; ".join(f"mIoU {k} {v:.2f} %" for k, v in result.miou.items()))
+    return 0

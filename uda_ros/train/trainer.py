@@ -1,0 +1,194 @@
+"""The one training loop: source pre-training and the paper's target fine-tuning.
+
+Fine-tuning follows the paper: Adam, lr 1e-5, batch 4, 10 epochs, cross-entropy with label 0 ignored
+(5 epochs for IR_GI, whose data set holds every image twice, see finetune_config). Runs are
+reproducible: every epoch reseeds torch, numpy, random and the DataLoader's shuffling from
+(seed, epoch), so a run resumed from its checkpoint continues exactly as the uninterrupted run would.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from uda_ros.constants import IGNORE_ID
+from uda_ros.errors import InputError
+from uda_ros.models.checkpoint import load_state_into, read_checkpoint, save_checkpoint
+
+SCHEDULES = ("constant", "poly")
+
+
+@dataclass
+class TrainConfig:
+    lr: float = 1e-5  # paper fine-tuning; pre-training uses a larger one
+    batch_size: int = 4
+    epochs: int = 10
+    seed: int = 0
+    num_workers: int = 0  # in-memory data: worker processes mostly add start-up cost on a small CPU
+    weight_decay: float = 0.0
+    schedule: str = "constant"  # "poly": lr * (1 - step / steps) ** 0.9, DeepLab's pre-training schedule
+    channels_last: bool = True  # faster convolutions on x86 CPUs and tensor cores
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise InputError(f"unknown lr schedule {self.schedule!r}; choose one of {', '.join(SCHEDULES)}")
+        if self.lr <= 0 or self.batch_size < 1 or self.epochs < 0:
+            raise InputError(f"training needs lr > 0, batch size >= 1 and epochs >= 0 (got {self})")
+
+
+@dataclass
+class TrainResult:
+    losses: list[float]  # mean loss per epoch, including epochs done before a resume
+    seconds: float  # wall time of this call
+    images_per_s: float = float("nan")  # training throughput of this call
+    start_epoch: int = 0  # > 0 when resumed from a checkpoint
+    skipped_batches: int = 0  # batches without a labelled pixel (no gradient step)
+    config: dict = field(default_factory=dict)
+
+
+def finetune_config(strategy: str, **overrides) -> TrainConfig:
+    """The paper's fine-tuning setting for a strategy: IR_GI sees each image twice, so half the epochs."""
+    epochs = 5 if strategy == "ir_gi" else 10
+    return TrainConfig(**{"epochs": epochs, **overrides})
+
+
+def _seed_all(seed: int, epoch: int) -> int:
+    value = int(np.random.SeedSequence([seed, epoch]).generate_state(1)[0])
+    torch.manual_seed(value)
+    np.random.seed(value)
+    random.seed(value)
+    return value
+
+
+def _seed_worker(_: int) -> None:
+    value = torch.initial_seed() % 2**32  # DataLoader derives a distinct torch seed per worker
+    np.random.seed(value)
+    random.seed(value)
+
+
+def _resume(model, optimizer, path: Path, model_name: str, cfg: TrainConfig, log) -> tuple[int, list[float]]:
+    """Restore model + optimiser from a checkpoint with training state; (next epoch, losses so far)."""
+    if not path.exists():
+        return 0, []
+    payload = read_checkpoint(path)
+    state = payload.get("train_state") if isinstance(payload, dict) else None
+    if state is None:
+        log(f"{path}: holds no training state; training from the start and overwriting it")
+        return 0, []
+    load_state_into(model, payload, model_name=model_name, source=str(path))
+    optimizer.load_state_dict(state["optimizer"])
+    for group in optimizer.param_groups:  # the saved groups carry the old settings; this run's apply
+        group["lr"], group["weight_decay"] = cfg.lr, cfg.weight_decay
+    saved = dict(state.get("config", {}))
+    now = dataclasses.asdict(cfg)
+    changed = [k for k in now if k not in ("epochs", "num_workers") and k in saved and saved[k] != now[k]]
+    if changed:
+        log(f"{path}: resuming with changed settings: " + ", ".join(f"{k} {saved[k]} -> {now[k]}" for k in changed))
+    log(f"{path}: resuming after epoch {state['epoch']}")
+    return int(state["epoch"]), [float(x) for x in state.get("losses", [])]
+
+
+def train(
+    model: nn.Module,
+    dataset: Dataset,
+    cfg: TrainConfig = TrainConfig(),
+    *,
+    device: str | torch.device = "cpu",
+    progress: bool = True,
+    checkpoint_path: str | os.PathLike | None = None,
+    model_name: str | None = None,
+    meta: dict | None = None,
+    log: Callable[[str], None] = print,
+) -> TrainResult:
+    """Train `model` in place on `dataset` items (normalised image (3, H, W), int64 labels (H, W)).
+
+    With checkpoint_path, the model, optimiser and epoch are written there atomically after every
+    epoch, and a run finding a checkpoint with training state there resumes from it. model_name
+    defaults to `model.model_name` (set by build_model). The model is left in eval mode.
+    """
+    if len(dataset) < 2:
+        raise InputError(f"training needs at least 2 labelled images, got {len(dataset)}")
+    device = torch.device(device)
+    model_name = model_name or getattr(model, "model_name", None)
+    if checkpoint_path is not None and model_name is None:
+        raise ValueError("checkpointing needs the model name (pass model_name)")
+    model.to(device)
+    if cfg.channels_last:
+        model.to(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    criterion = nn.CrossEntropyLoss(ignore_index=IGNORE_ID)
+    path = Path(checkpoint_path) if checkpoint_path is not None else None
+    start_epoch, losses = _resume(model, optimizer, path, model_name, cfg, log) if path else (0, [])
+
+    generator = torch.Generator()
+    # BatchNorm needs more than one sample per batch, hence drop_last (and the 2-image minimum above).
+    loader = DataLoader(
+        dataset,
+        batch_size=min(cfg.batch_size, len(dataset)),
+        shuffle=True,
+        drop_last=True,
+        num_workers=cfg.num_workers,
+        generator=generator,
+        worker_init_fn=_seed_worker,
+        pin_memory=device.type == "cuda",
+    )
+    steps = len(loader) * cfg.epochs
+    t0 = time.perf_counter()
+    images, skipped, train_s = 0, 0, 0.0
+    for epoch in range(start_epoch, cfg.epochs):
+        generator.manual_seed(_seed_all(cfg.seed, epoch))
+        model.train()
+        total, count = 0.0, 0
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch", disable=not progress, leave=False)
+        t_epoch = time.perf_counter()
+        for i, (x, y) in enumerate(bar):
+            if not bool((y != IGNORE_ID).any()):
+                skipped += 1  # the mean over zero pixels would be NaN
+                continue
+            if cfg.schedule == "poly":
+                for group in optimizer.param_groups:
+                    group["lr"] = cfg.lr * (1.0 - (epoch * len(loader) + i) / steps) ** 0.9
+            x = x.to(device, non_blocking=True)
+            if cfg.channels_last:
+                x = x.contiguous(memory_format=torch.channels_last)
+            y = y.to(device, non_blocking=True)
+            loss = criterion(model(x), y)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach())
+            count += 1
+            images += len(x)
+            bar.set_postfix(loss=f"{total / count:.4f}")
+        train_s += time.perf_counter() - t_epoch
+        losses.append(total / count if count else float("nan"))
+        log(f"epoch {epoch + 1}/{cfg.epochs}: loss {losses[-1]:.4f} ({time.perf_counter() - t_epoch:.0f} s)")
+        if path is not None:
+            info = {"epoch": epoch + 1, "losses": losses, "config": dataclasses.asdict(cfg)}
+            save_checkpoint(
+                model,
+                path,
+                model_name=model_name,
+                meta={**(meta or {}), "train": info},
+                train_state={**info, "optimizer": optimizer.state_dict()},
+            )
+    model.eval()
+    return TrainResult(
+        losses=losses,
+        seconds=time.perf_counter() - t0,
+        images_per_s=images / train_s if train_s > 0 else float("nan"),
+        start_epoch=start_epoch,
+        skipped_batches=skipped,
+        config=dataclasses.asdict(cfg),
+    )

@@ -2,7 +2,7 @@ from setuptools import find_packages, setup
 
 package_name = "uda_ros"
 
-NODES: dict[str, str] = {}  # ROS 2 node executables: name -> "module:main"
+NODES: dict[str, str] = {n: f"uda_ros.nodes.{n}:main" for n in ("segmentation_node", "mapping_node", "render_node", "refine_node", "trainer_node", "bag_player_node", "bag_recorder_node")}  # ROS 2 node executables: name -> "module:main"
 
 setup(
     name=package_name,

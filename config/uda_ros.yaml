@@ -1,0 +1,130 @@
+# Parameters of the uda_ros node graph (ROS 2 parameter-file format). scripts/run_graph.sh passes
+# this file to every node (--ros-args --params-file) and sets run_dir, bag and output itself.
+# Each node documents its parameters: `<node> --ros-args -p ...`, or see docs/ROBOT.md.
+# Topic names are the contract defaults; remap them (--ros-args -r) or set the *_topic parameters.
+
+segmentation_node:
+  ros__parameters:
+    model: ""                      # source checkpoint; "" = the committed default model
+    device: cpu
+    color_transport: raw           # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_topic: /camera/color/image_raw
+    color_compressed_topic: /camera/color/image_raw/compressed
+    prediction_topic: /uda/labels/prediction
+    model_update_topic: /uda/model/update
+    torch_threads: 0
+    qos_depth: 10
+    qos_reliability: reliable      # best_effort for camera drivers that publish best effort
+    log_period_s: 10.0
+
+mapping_node:
+  ros__parameters:
+    depth_topic: /camera/depth/image_raw
+    pose_topic: /camera/pose
+    prediction_topic: /uda/labels/prediction
+    camera_info_topic: /camera/color/camera_info
+    snapshot: ""                   # "" = RUN_DIR/mapping/map.npz (read by render_node: shared filesystem)
+    voxel_size: 0.05
+    memory_budget_mb: 2048.0
+    restore: true                  # a restarted mapper resumes from its snapshot
+    snapshot_every: 50             # integrated frames between periodic snapshots
+    mesh_period_s: 5.0             # visualization_msgs/Marker on /uda/map/mesh (0 = off)
+    mesh_max_triangles: 30000
+    sync_capacity: 30
+    qos_depth: 10
+    qos_reliability: reliable
+    log_period_s: 10.0
+
+render_node:
+  ros__parameters:
+    pose_topic: /camera/pose
+    camera_info_topic: /camera/color/camera_info
+    multiview_topic: /uda/labels/multiview
+    snapshot: ""                   # fallback when the mapper's snapshot service does not answer
+    mode: end_of_sequence          # or every_n_keyframes (online rounds)
+    every_n: 50
+    keyframe_stride: 1             # 1 and no thresholds = every adapt frame, as `uda-ros adapt`
+    min_translation_m: 0.0
+    min_rotation_deg: 0.0
+    snapshot_timeout_s: 60.0
+    handshake_timeout_s: 30.0
+    round_wait_s: 3600.0
+    qos_depth: 10
+    qos_reliability: reliable
+    log_period_s: 10.0
+
+refine_node:
+  ros__parameters:
+    color_transport: raw
+    color_topic: /camera/color/image_raw
+    color_compressed_topic: /camera/color/image_raw/compressed
+    depth_topic: /camera/depth/image_raw
+    camera_info_topic: /camera/color/camera_info
+    instance_topic: /camera/instance/ground_truth
+    multiview_topic: /uda/labels/multiview
+    grid_topic: /uda/labels/refined/grid
+    informed_topic: /uda/labels/refined/informed
+    label_sets: [ir_g, ir_i]
+    segmenter: geometric           # geometric (no weights), sam (sam_checkpoint) or oracle (instance ground truth)
+    sam_checkpoint: ""
+    device: cpu
+    grid_spacing: 32
+    min_area_frac: 0.001
+    sync_capacity: 30
+    queue_capacity: 1000
+    qos_depth: 10
+    qos_reliability: reliable
+    log_period_s: 10.0
+
+trainer_node:
+  ros__parameters:
+    model: ""                      # source checkpoint; "" = the committed default model
+    strategy: ir_gi                # deployed to the segmentation node after each round
+    strategies: [pt, mc, ir_g, ir_i, ir_gi]   # trained and evaluated in the final round (report.json)
+    epochs: 10
+    lr: 1.0e-05
+    batch_size: 4
+    seed: 0
+    device: cpu
+    figure_rows: 4
+    color_transport: raw
+    color_topic: /camera/color/image_raw
+    color_compressed_topic: /camera/color/image_raw/compressed
+    prediction_topic: /uda/labels/prediction
+    semantic_gt_topic: /camera/semantic/ground_truth
+    multiview_topic: /uda/labels/multiview
+    grid_topic: /uda/labels/refined/grid
+    informed_topic: /uda/labels/refined/informed
+    model_update_topic: /uda/model/update
+    sync_capacity: 30
+    label_timeout_s: 60.0
+    frame_grace_s: 5.0
+    torch_threads: 0
+    qos_depth: 10
+    qos_reliability: reliable
+    log_period_s: 10.0
+
+bag_player_node:
+  ros__parameters:
+    rate: 0.0                      # real-time factor; 0 = as fast as the graph consumes (flow control)
+    flow_control: true
+    ack_timeout_s: 30.0
+    wait_for: [/uda/labels/prediction]
+    wait_for_posed: [/uda/map/integrated]
+    wait_for_nodes: [segmentation_node, mapping_node, render_node, refine_node, trainer_node]
+    startup_timeout_s: 300.0
+    start_delay_s: 1.0
+    adapt_fraction: 0.8            # the last 20% of the frames are test frames, as in `uda-ros adapt`
+    color_format: rgb8
+    depth_encoding: 32FC1
+    adapt_at_end: true
+    settle_s: 2.0
+    adapt_timeout_s: 60.0
+    resume: true
+    qos_depth: 10
+
+bag_recorder_node:
+  ros__parameters:
+    topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
+             /uda/labels/refined/informed, /uda/model/update]
+    qos_depth: 1000

@@ -1,0 +1,126 @@
+#!/usr/bin/env bash
+# Runs the uda_ros node graph on a bag, every node its own process, until the adaptation round(s)
+# are done; leaves RUNDIR/report.json + report.md as `uda-ros adapt` does.
+#
+#   scripts/run_graph.sh BAG [--record OUTBAG] [--config FILE] [--name NAME] [--out RUNDIR]
+#                            [--timeout SECONDS] [--resume] [-p NODE:PARAM:=VALUE ...]
+#
+# RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
+# -p sets one node's parameter, e.g. -p trainer_node:epochs:=1 -p render_node:mode:=every_n_keyframes.
+# DDS traffic stays on this host in a private domain (scripts/ros_env.sh) unless ROS_DOMAIN_ID /
+# ROS_AUTOMATIC_DISCOVERY_RANGE are set. Exit status: 0 when the report was written and every node
+# ran and stopped cleanly; 1 when a node died, the timeout passed or a node had to be killed; 2 for bad usage.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+
+usage() { sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+die() { echo "run_graph: error: $*" >&2; exit 2; }
+
+ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node bag_player_node"
+BAG="" RECORD="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0
+declare -A EXTRA=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --record) RECORD="${2:?--record needs OUTBAG}"; shift 2 ;;
+    --config) CONFIG="${2:?--config needs FILE}"; shift 2 ;;
+    --name) NAME="${2:?--name needs NAME}"; shift 2 ;;
+    --out) OUT="${2:?--out needs RUNDIR}"; shift 2 ;;
+    --timeout) TIMEOUT="${2:?--timeout needs SECONDS}"; shift 2 ;;
+    --resume) RESUME=1; shift ;;
+    -p) spec="${2:?-p needs NODE:PARAM:=VALUE}"; node="${spec%%:*}"
+        [ "$node" != "$spec" ] || die "-p $spec: expected NODE:PARAM:=VALUE"
+        case " $ALL_NODES " in *" $node "*) ;; *) die "-p $spec: no node $node (nodes: $ALL_NODES)" ;; esac
+        EXTRA[$node]="${EXTRA[$node]:-}"$'\n'"${spec#*:}"; shift 2 ;;
+    -h|--help) usage ;;
+    -*) die "unknown option $1" ;;
+    *) [ -z "$BAG" ] || die "one BAG only (got $BAG and $1)"; BAG="$1"; shift ;;
+  esac
+done
+[ -n "$BAG" ] || usage
+[ -e "$BAG" ] || die "$BAG: no such bag"
+[ -f "$CONFIG" ] || die "$CONFIG: no such parameter file"
+[ -z "$RECORD" ] || [ ! -e "$RECORD" ] || die "$RECORD: already exists"
+BAG="$(cd "$(dirname "$BAG")" && pwd)/$(basename "$BAG")"
+NAME="${NAME:-$(basename "${BAG%.mcap}")}"
+RUN="${OUT:-$ROOT/runs/$NAME}"
+if [ -e "$RUN" ] && [ -n "$(ls -A "$RUN" 2>/dev/null)" ] && [ "$RESUME" = 0 ]; then
+  die "$RUN already holds a run; choose another --name/--out or pass --resume"
+fi
+
+"$ROOT/scripts/setup.sh"
+# shellcheck source=ros_env.sh
+source "$ROOT/scripts/ros_env.sh"
+export PYTHONUNBUFFERED=1
+mkdir -p "$RUN/logs"
+RUN="$(cd "$RUN" && pwd)"
+rm -f "$RUN/report.json" "$RUN/report.md" "$RUN/failed.json"
+echo "[run_graph] bag $BAG -> $RUN (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $ROS_AUTOMATIC_DISCOVERY_RANGE); logs in $RUN/logs"
+
+NODES=(segmentation_node mapping_node render_node refine_node trainer_node)
+[ -z "$RECORD" ] || NODES+=(bag_recorder_node)
+waited="$(IFS=,; echo "${NODES[*]}")"
+NODES+=(bag_player_node)
+declare -A PIDS=()
+start() {
+  local node="$1"; shift
+  local args=(--ros-args --params-file "$CONFIG" -p "run_dir:=$RUN")
+  local line
+  while IFS= read -r line; do [ -z "$line" ] || args+=(-p "$line"); done <<< "${EXTRA[$node]:-}"
+  "$ROOT/.venv/bin/$node" "${args[@]}" "$@" >>"$RUN/logs/$node.log" 2>&1 &
+  PIDS[$node]=$!
+}
+for node in "${NODES[@]}"; do
+  case "$node" in
+    bag_player_node) start "$node" -p "bag:=$BAG" -p "wait_for_nodes:=[$waited]" ;;
+    bag_recorder_node) start "$node" -p "output:=$RECORD" ;;
+    *) start "$node" ;;
+  esac
+done
+
+stop_all() {  # SIGINT, then up to 30 s, then SIGKILL; returns 1 when a node exited non-zero or had to be killed
+  local node status=0 deadline
+  for node in "${NODES[@]}"; do kill -INT "${PIDS[$node]}" 2>/dev/null || true; done
+  deadline=$(( SECONDS + 30 ))
+  for node in "${NODES[@]}"; do
+    while kill -0 "${PIDS[$node]}" 2>/dev/null && [ $SECONDS -lt $deadline ]; do sleep 0.2; done
+    if kill -0 "${PIDS[$node]}" 2>/dev/null; then
+      echo "[run_graph] $node did not stop after SIGINT: killed" >&2
+      kill -KILL "${PIDS[$node]}" 2>/dev/null || true
+      status=1
+    fi
+    if ! wait "${PIDS[$node]}"; then
+      [ "$status" = 1 ] || echo "[run_graph] $node exited with an error (see $RUN/logs/$node.log)" >&2
+      status=1
+    fi
+  done
+  return $status
+}
+trap 'echo "[run_graph] interrupted" >&2; stop_all || true; exit 1' INT TERM
+
+result=0
+t_end=$(( SECONDS + TIMEOUT ))
+while true; do
+  if [ -f "$RUN/report.json" ] && [ -f "$RUN/report.md" ]; then
+    break
+  fi
+  if [ -f "$RUN/failed.json" ]; then
+    echo "[run_graph] the final round failed: $(cat "$RUN/failed.json")" >&2; result=1; break
+  fi
+  dead=""
+  for node in "${NODES[@]}"; do kill -0 "${PIDS[$node]}" 2>/dev/null || dead="$dead $node"; done
+  if [ -n "$dead" ]; then
+    echo "[run_graph] node(s) died:$dead (see $RUN/logs/)" >&2; result=1; break
+  fi
+  if [ $SECONDS -ge $t_end ]; then
+    echo "[run_graph] no report after ${TIMEOUT} s" >&2; result=1; break
+  fi
+  sleep 1
+done
+trap - INT TERM
+stop_all || result=1
+if [ -f "$RUN/report.json" ]; then
+  echo "[run_graph] report: $RUN/report.json"
+  "$ROOT/.venv/bin/python" -c 'import json, sys; r = json.load(open(sys.argv[1])); print(json.dumps({k: r[k] for k in ("pseudo_labels", "adapted") if k in r}, indent=2))' "$RUN/report.json"
+fi
+[ -z "$RECORD" ] || [ -d "$RECORD" ] || { echo "[run_graph] recording $RECORD was not written" >&2; result=1; }
+exit $result

@@ -1,0 +1,216 @@
+"""Faults: bad messages are logged (naming the topic) and skipped; a node killed mid-run restarts where it was."""
+
+from __future__ import annotations
+
+import math
+import time
+import numpy as np
+import pytest
+
+from test_nodes_integration import Graph, private_domain, random_model, sim_bag  # noqa: F401 - fixtures
+from uda_ros.constants import NYU40_PALETTE
+from uda_ros.frames import CameraIntrinsics
+from uda_ros.io import image_codec as codec
+
+K = CameraIntrinsics(320, 240, 288.0, 288.0, 159.5, 119.5).scaled(160, 120)
+
+
+class Probe:
+    """An in-process rclpy node on the test's domain: publishes raw bytes, collects stamps it hears."""
+
+    def __init__(self, domain: int, monkeypatch) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from uda_ros.nodes import ros_convert as rc
+
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        self.rc = rc
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("fault_probe", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.pubs: dict = {}
+        self.heard: dict[str, list] = {}
+
+    def publisher(self, topic: str, msgtype: str):
+        if topic not in self.pubs:
+            self.pubs[topic] = self.node.create_publisher(self.rc.ros_type(msgtype), topic, self.rc.stream_qos(10))
+        return self.pubs[topic]
+
+    def listen(self, topic: str, msgtype: str) -> None:
+        self.heard[topic] = []
+        self.node.create_subscription(self.rc.ros_type(msgtype), topic,
+                                      lambda raw: self.heard[topic].append(codec.deserialize(raw, msgtype)),
+                                      self.rc.stream_qos(100), raw=True)
+
+    def spin(self, seconds: float, until=None) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and not (until and until()):
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def wait_subscribers(self, topics: dict[str, str], timeout: float = 60.0) -> None:
+        pubs = [self.publisher(t, m) for t, m in topics.items()]
+        self.spin(timeout, until=lambda: all(p.get_subscription_count() > 0 for p in pubs))
+        assert all(p.get_subscription_count() > 0 for p in pubs), "nodes did not subscribe in time"
+
+    def send(self, topic: str, msgtype: str, msg) -> None:
+        self.publisher(topic, msgtype).publish(msg if isinstance(msg, bytes) else self.rc.encode(msg))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.ctx.shutdown()
+
+
+def frame_messages(stamp: int, *, depth_shape=(120, 160), pose=None):
+    rgb = np.full((120, 160, 3), 128, np.uint8)
+    pose = np.eye(4) if pose is None else pose
+    return {
+        "/camera/color/camera_info": (codec.CAMERA_INFO, codec.encode_camera_info(K, stamp)),
+        "/camera/depth/image_raw": (codec.IMAGE, codec.encode_depth(np.full(depth_shape, 1.5, np.float32), stamp, "32FC1")),
+        "/camera/pose": (codec.POSE_STAMPED, codec.encode_pose(pose, stamp)),
+        "/camera/color/image_raw": (codec.IMAGE, codec.encode_color(rgb, stamp)),
+    }
+
+
+def nan_pose(stamp: int):
+    msg = codec.encode_pose(np.eye(4), stamp)
+    msg.pose.position.x = math.nan
+    return msg
+
+
+@pytest.mark.ros
+def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, random_model, monkeypatch):  # noqa: F811
+    domain = private_domain()
+    g = Graph(tmp_path, domain)
+    probe = Probe(domain, monkeypatch)
+    try:
+        g.start("segmentation_node", f"model:={random_model}")
+        g.start("mapping_node", f"run_dir:={tmp_path / 'run'}", "mesh_period_s:=0.5")
+        probe.listen("/uda/labels/prediction", codec.IMAGE)
+        probe.listen("/uda/map/integrated", "std_msgs/msg/Header")
+        probe.listen("/uda/map/mesh", "visualization_msgs/msg/Marker")
+        topics = {t: m for t, (m, _) in frame_messages(0).items()}
+        probe.wait_subscribers(topics)
+        probe.spin(3.0)  # for the nodes' own publishers and subscribers to match, as the player's start delay
+
+        def heard(topic, stamp):
+            return stamp in {probe.rc.stamp_of(m) for m in probe.heard[topic]}
+
+        def send_frame(stamp, pose=None, **kw):
+            for topic, (msgtype, msg) in frame_messages(stamp, **kw).items():
+                probe.send(topic, msgtype, pose if topic == "/camera/pose" and pose is not None else msg)
+            # Paced like the player's flow control: the segmentation node keeps only the newest frame.
+            probe.spin(30.0, until=lambda: heard("/uda/map/integrated", stamp))
+
+        s = 1_000_000_000
+        send_frame(s)  # a good frame first
+        bad_color = codec.encode_color(np.zeros((120, 160, 3), np.uint8), 2 * s)
+        bad_color.encoding = "yuv422"
+        short = codec.encode_color(np.zeros((120, 160, 3), np.uint8), 3 * s)
+        short.data = short.data[:100]
+        for bad in (bad_color, short, b"\x00\x01\x00\x00not an image"):  # unknown encoding, size mismatch, garbage
+            probe.send("/camera/color/image_raw", codec.IMAGE, bad)
+            probe.spin(1.0)  # one at a time: the segmentation node would keep only the newest
+        send_frame(4 * s, depth_shape=(60, 80))  # depth size differs from camera_info
+        send_frame(5 * s, pose=nan_pose(5 * s))  # NaN pose
+        probe.send("/camera/depth/image_raw", codec.IMAGE, codec.encode_depth(np.ones((120, 160), np.float32), s // 2))
+        send_frame(6 * s)  # a good frame last: the graph still works
+
+        acks = {probe.rc.stamp_of(m): m.frame_id for m in probe.heard["/uda/map/integrated"]}
+        assert acks.get(s) == "integrated" and acks.get(6 * s) == "integrated", acks
+        assert acks.get(4 * s) == "skipped" and acks.get(5 * s) == "skipped", acks
+        assert {codec.stamp_ns(m) for m in probe.heard["/uda/labels/prediction"]} >= {s, 4 * s, 5 * s, 6 * s}
+        probe.spin(10.0, until=lambda: any(m.points for m in probe.heard["/uda/map/mesh"]))
+        mesh = probe.heard["/uda/map/mesh"][-1]  # the flat wall 1.5 m in front of the camera, in class colours
+        assert mesh.type == mesh.TRIANGLE_LIST and mesh.header.frame_id == "map"
+        assert len(mesh.points) > 0 and len(mesh.points) % 3 == 0 and len(mesh.colors) == len(mesh.points)
+        assert np.allclose([p.z for p in mesh.points], 1.5, atol=0.05)
+        predicted = set()  # the classes Y* gave the wall in the integrated frames
+        for m in probe.heard["/uda/labels/prediction"]:
+            if codec.stamp_ns(m) in (s, 6 * s):
+                predicted |= set(np.unique(codec.decode_mono8(m, "prediction")).tolist())
+        colour_of = {tuple(np.round(NYU40_PALETTE[c] / 255.0, 4)): c for c in range(len(NYU40_PALETTE))}
+        vertex_classes = [colour_of[(round(c.r, 4), round(c.g, 4), round(c.b, 4))] for c in mesh.colors]
+        assert set(vertex_classes) <= predicted | {0}
+        assert np.mean(np.array(vertex_classes) == 0) < 0.5  # most vertices found their voxel's class
+        assert g.alive("segmentation_node") and g.alive("mapping_node")
+    finally:
+        probe.close()
+        codes = g.stop()
+    seg, mapping = g.log("segmentation_node"), g.log("mapping_node")
+    assert codes == {"segmentation_node": 0, "mapping_node": 0}, (seg[-2000:], mapping[-2000:])
+    warnings = [line for line in (seg + mapping).splitlines() if line.startswith("[WARN]")]
+    text = "\n".join(warnings)
+    assert "/camera/color/image_raw: image encoding 'yuv422' is not supported" in text, text
+    assert "/camera/color/image_raw: image of 160x120 rgb8" in text, text  # size mismatch
+    assert "/camera/color/image_raw: not a valid sensor_msgs/msg/Image message" in text, text
+    assert "/camera/depth/image_raw: frame at 4000000000 ns not integrated" in text, text
+    assert "/camera/pose: pose at 5000000000 ns has NaN/inf values" in text, text
+    assert "/camera/depth/image_raw: stamp 500000000 ns is older than the previous stamp" in text, text
+    assert "Traceback" not in seg + mapping
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.5)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, random_model):  # noqa: F811
+    from uda_ros.graph.frame_store import FrameStore
+    from uda_ros.mapping.semantic_tsdf import SemanticTSDF
+    from uda_ros.models.checkpoint import load_checkpoint
+
+    run = tmp_path / "run"
+    g = Graph(tmp_path)
+    mapper = [f"run_dir:={run}", "snapshot_every:=2", "mesh_period_s:=1.0"]
+    trainer = [f"run_dir:={run}", f"model:={random_model}", "epochs:=6", "strategy:=mc", "strategies:=[pt,mc]",
+               "label_timeout_s:=20.0"]
+    nodes = ["segmentation_node", "mapping_node", "render_node", "refine_node", "trainer_node"]
+    try:
+        g.start("segmentation_node", f"model:={random_model}")
+        g.start("mapping_node", *mapper)
+        g.start("render_node", f"run_dir:={run}")
+        g.start("refine_node", f"run_dir:={run}", "label_sets:=[ir_g]")
+        g.start("trainer_node", *trainer)
+        g.start("bag_player_node", f"bag:={sim_bag}", f"run_dir:={run}", "ack_timeout_s:=5.0",
+                f"wait_for_nodes:=[{','.join(nodes)}]")
+        snapshot = run / "mapping" / "map.npz"
+        wait_for(snapshot.exists, 120, "the first map snapshot")
+        g.kill("mapping_node")  # mid-run: the others go on
+        time.sleep(2.0)
+        assert all(g.alive(n) for n in nodes if n != "mapping_node")
+        assert SemanticTSDF.load(snapshot).frames_integrated >= 2  # what was written is intact
+        g.start("mapping_node", *mapper)
+        g.wait_log("mapping_node", "restored", timeout=60)
+
+        g.wait_log("trainer_node", "epoch 2/6: loss", timeout=300)  # training round 0, after its second epoch
+        wait_for((run / "trainer" / "round_000" / "mc.train.pt").exists, 30, "the training checkpoint")
+        g.kill("trainer_node")
+        assert all(g.alive(n) for n in nodes if n != "trainer_node")
+        g.start("trainer_node", *trainer)
+        g.wait_log("trainer_node", "round 0 done", timeout=300)
+        g.wait_log("segmentation_node", "swapped in", timeout=60)
+        assert all(g.alive(n) for n in nodes)
+    finally:
+        codes = g.stop()
+    trainer_log = g.log("trainer_node")
+    assert "resuming after epoch" in trainer_log, trainer_log[-3000:]
+    assert "epoch 1/6: loss" not in trainer_log.split("resuming after epoch")[1]  # it did not start over
+    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-1500:] for n in codes}
+    assert "Traceback" not in "".join(g.log(n) for n in codes)
+    assert (run / "report.json").is_file()
+    model, _ = load_checkpoint(run / "trainer" / "round_000" / "mc.pt")
+    assert model is not None
+    frames = FrameStore(run / "trainer" / "frames")
+    for stamp in frames.stamps("rgb", "pt"):  # every stored sample still reads back
+        assert frames.get(stamp, "rgb").shape == (120, 160, 3) and frames.get(stamp, "pt").shape == (120, 160)
+    assert SemanticTSDF.load(run / "mapping" / "map.npz").frames_integrated > 0

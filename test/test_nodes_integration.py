@@ -1,0 +1,212 @@
+"""The real node graph, each node its own process, on loopback DDS over a small simulated bag.
+
+Every test runs in a private ROS_DOMAIN_ID with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. The quick
+test plays a bag through the segmentation node into the recorder; the slow one runs
+scripts/run_graph.sh end to end and checks its report against `uda-ros adapt` on the same bag.
+The Graph helper here is shared with test_nodes_faults.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uda_ros.io import image_codec as codec
+
+ROOT = Path(__file__).resolve().parents[1]
+ROS_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+           "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def private_domain() -> int:
+    """A domain id for one test graph (101..230: above scripts/ros_env.sh's 1..100, below DDS's 232 limit)."""
+    return random.Random(f"{os.getpid()}-{time.time_ns()}").randint(101, 230)
+
+
+class Graph:
+    """Node processes of one test, logs in tmp_path/logs; stop() ends them with SIGINT like run_graph.sh."""
+
+    def __init__(self, tmp_path: Path, domain: int | None = None) -> None:
+        self.logs = tmp_path / "logs"
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(domain or private_domain())}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._starts: dict[str, int] = {}
+
+    def start(self, node: str, *params: str) -> subprocess.Popen:
+        """Start `node` (module uda_ros.nodes.<node>) with `-p` for each "name:=value"."""
+        n = self._starts[node] = self._starts.get(node, 0) + 1
+        args = [sys.executable, "-m", f"uda_ros.nodes.{node}", "--ros-args"]
+        for p in params:
+            args += ["-p", p]
+        log = open(self.logs / f"{node}.{n}.log", "w")  # noqa: SIM115 - closed with the process
+        self.procs[node] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=ROOT)
+        return self.procs[node]
+
+    def log(self, node: str) -> str:
+        """Everything `node` logged, over all its (re)starts."""
+        return "".join(p.read_text() for p in sorted(self.logs.glob(f"{node}.*.log")))
+
+    def wait_log(self, node: str, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.log(node):
+                return
+            dead = {n: p.returncode for n, p in self.procs.items() if p.poll() is not None and p.returncode != 0}
+            assert not dead, f"nodes died: {dead}\n" + "\n".join(f"--- {n}\n{self.log(n)[-3000:]}" for n in dead)
+            time.sleep(0.5)
+        raise AssertionError(f"{node} did not log {text!r} within {timeout} s:\n{self.log(node)[-3000:]}")
+
+    def alive(self, node: str) -> bool:
+        return self.procs[node].poll() is None
+
+    def kill(self, node: str) -> None:
+        self.procs[node].send_signal(signal.SIGKILL)
+        self.procs[node].wait(10)
+
+    def stop(self, timeout: float = 30.0) -> dict[str, int]:
+        """SIGINT every node, then SIGKILL what is left after `timeout`; returns the exit codes."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        codes = {}
+        for name, p in self.procs.items():
+            try:
+                codes[name] = p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes[name] = p.wait()
+        return codes
+
+
+def recorded(bag: Path) -> dict[str, list]:
+    """topic -> deserialized messages of a recorded bag, in log order."""
+    from rosbags.rosbag2 import Reader
+
+    out: dict[str, list] = {}
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(codec.deserialize(raw, conn.msgtype))
+    return out
+
+
+@pytest.fixture(scope="module")
+def sim_bag(tmp_path_factory) -> Path:
+    from uda_ros.sim.config import SimConfig
+    from uda_ros.sim.generate import write_sim_bag
+
+    path = tmp_path_factory.mktemp("bags") / "target"
+    write_sim_bag(SimConfig(domain="target", seed=100, frames=15, width=160, height=120), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def random_model(tmp_path_factory) -> Path:
+    """A randomly initialised default-architecture checkpoint (the committed one may not exist)."""
+    import torch
+
+    from uda_ros.models.checkpoint import save_checkpoint
+    from uda_ros.models.registry import DEFAULT_MODEL, build_model
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("models") / "random.pt"
+    save_checkpoint(build_model(DEFAULT_MODEL, pretrained_backbone=False), path, model_name=DEFAULT_MODEL, meta={})
+    return path
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("color_format, transport", [("rgb8", "raw"), ("png", "compressed")])
+def test_player_segmentation_recorder_give_the_offline_prediction_of_every_frame(tmp_path, sim_bag, random_model,
+                                                                                 color_format, transport):
+    from uda_ros.io.bag_reader import BagReader
+    from uda_ros.models.predictor import Predictor
+
+    out = tmp_path / "recorded"
+    g = Graph(tmp_path)
+    try:
+        g.start("segmentation_node", f"model:={random_model}", f"color_transport:={transport}")
+        g.start("bag_recorder_node", f"output:={out}", "topics:=[/uda/labels/prediction]")
+        g.start("bag_player_node", f"bag:={sim_bag}", f"run_dir:={tmp_path / 'run'}", f"color_format:={color_format}",
+                "wait_for_nodes:=[segmentation_node,bag_recorder_node]", "wait_for_posed:=[]", "adapt_at_end:=false")
+        g.wait_log("bag_player_node", "end of bag", timeout=75)
+    finally:
+        codes = g.stop()
+    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-2000:] for n in codes}
+    assert "0 acknowledgement timeouts" in g.log("bag_player_node")
+
+    frames = list(BagReader(sim_bag))
+    predictions = recorded(out)["/uda/labels/prediction"]
+    assert [codec.stamp_ns(m) for m in predictions] == [f.stamp_ns for f in frames]
+    predictor = Predictor.from_checkpoint(random_model)
+    for frame, msg in zip(frames, predictions, strict=True):
+        assert msg.encoding == "mono8" and msg.header.frame_id == "camera_color_optical_frame"
+        np.testing.assert_array_equal(codec.decode_mono8(msg, "prediction"), predictor.predict(frame.rgb))
+    assert not list(tmp_path.glob(".recorded.*.partial")), "the recorder left its temporary directory"
+
+
+# --- the whole graph ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def briefly_trained_model(tmp_path_factory, random_model) -> Path:
+    """A model that has seen a few labelled source-domain frames, so that the strategies' mIoUs differ from 0."""
+    from uda_ros.models.checkpoint import load_checkpoint, save_checkpoint
+    from uda_ros.train.datasets import LabeledImages, labeled_arrays
+    from uda_ros.train.trainer import TrainConfig, train
+    from uda_ros.train.transforms import train_transform
+    from uda_ros.sim.config import SimConfig
+    from uda_ros.sim.generate import iter_frames
+
+    model, _ = load_checkpoint(random_model)
+    frames = iter_frames(SimConfig(domain="source", seed=3, frames=12, width=160, height=120))
+    train(model, LabeledImages(*labeled_arrays(frames), train_transform()), TrainConfig(lr=1e-3, epochs=4),
+          progress=False, log=lambda _: None)
+    path = tmp_path_factory.mktemp("models") / "brief.pt"
+    save_checkpoint(model, path, model_name=model.model_name, meta={})
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_trained_model):
+    from uda_ros.io.bag_reader import BagReader
+    from uda_ros.pipeline.adapt import AdaptConfig, run_adapt
+
+    run, rec = tmp_path / "graph", tmp_path / "recorded"
+    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
+    params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
+              "trainer_node:epochs:=2", "trainer_node:label_timeout_s:=30.0"]
+    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(sim_bag), "--out", str(run), "--record", str(rec),
+           "--timeout", "900"] + [a for p in params for a in ("-p", p)]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
+    assert done.returncode == 0, done.stdout + done.stderr + logs
+    graph = json.loads((run / "report.json").read_text())
+    assert (run / "report.md").is_file() and (run / "pseudo_labels.png").is_file()
+
+    offline = run_adapt(AdaptConfig(bag=sim_bag, out=tmp_path / "adapt", model=briefly_trained_model, epochs=2))
+    for section in ("pseudo_labels", "adapted"):
+        assert set(graph[section]) == set(offline[section]), section
+        for strategy, value in offline[section].items():
+            assert abs(graph[section][strategy] - value) <= 1.0, (section, strategy, graph[section], offline[section])
+    assert graph["frames"] == offline["frames"]
+
+    frames = list(BagReader(sim_bag))
+    n_adapt = offline["frames"]["adapt"]
+    topics = recorded(rec)
+    assert [codec.stamp_ns(m) for m in topics["/uda/labels/prediction"]] == [f.stamp_ns for f in frames]
+    for topic in ("/uda/labels/multiview", "/uda/labels/refined/grid", "/uda/labels/refined/informed"):
+        assert sorted(codec.stamp_ns(m) for m in topics[topic]) == [f.stamp_ns for f in frames[:n_adapt]], topic
+    update = topics["/uda/model/update"][-1].data
+    assert Path(update).is_file() and Path(update).name == "ir_gi.pt"
+    assert "swapped in" in (run / "logs" / "segmentation_node.log").read_text()

@@ -1,0 +1,23 @@
+"""Node-graph core (no ROS imports): message sync, worker slots, adaptation rounds, on-disk frame store.
+
+The ROS 2 nodes in uda_ros/nodes are thin adapters over these and over the pipeline stages. The
+topics below are the graph's own protocol, beside the contract topics of uda_ros.constants;
+docs/ROBOT.md describes each.
+"""
+
+#: std_msgs/String JSON, latched: the player's description of the sequence (test split, ground truth).
+TOPIC_SEQUENCE = "/uda/sequence"
+#: std_msgs/Header per adapt keyframe (stamp = the keyframe's), from the render node.
+TOPIC_KEYFRAME = "/uda/keyframe"
+#: std_msgs/String JSON, latched: the round the render node has started (index, keyframe stamps, final).
+TOPIC_ROUND = "/uda/round"
+#: std_msgs/String JSON, latched: the trainer's state of the latest round (collecting, training, done).
+TOPIC_ROUND_STATUS = "/uda/round/status"
+#: std_msgs/Header per synced frame from the mapper: frame_id "integrated" or "skipped" (flow control).
+TOPIC_MAP_INTEGRATED = "/uda/map/integrated"
+#: visualization_msgs/Marker TRIANGLE_LIST of the semantic map, NYU40 colours.
+TOPIC_MAP_MESH = "/uda/map/mesh"
+#: std_srvs/Trigger on the render node: start an end-of-sequence round now.
+SERVICE_ADAPT = "/uda/adapt"
+#: std_srvs/Trigger on the mapper: write a map snapshot now; the response message is its path.
+SERVICE_MAP_SNAPSHOT = "/uda/map/snapshot"

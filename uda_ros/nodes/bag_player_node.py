@@ -1,0 +1,221 @@
+"""Bag player node: publishes a contract bag frame by frame, marks the test split, starts the final round.
+
+Before the first frame it publishes the sequence description (SequenceInfo, latched on
+/uda/sequence): frames from test_start_ns on are the last (1 - adapt_fraction) of the bag, as in
+`uda-ros adapt`, and are segmented and evaluated but never mapped or trained on. Playback is at a
+real-time factor (`rate`), or as fast as the graph consumes it (`rate` 0 with flow control): after
+each frame the player waits, up to ack_timeout_s, for a message with the frame's stamp on every
+topic in `wait_for`, and for frames with a pose also in `wait_for_posed` (the mapper's
+acknowledgement). At the end of the bag it waits for the last frame, then calls /uda/adapt.
+Progress is kept in RUN_DIR/player/progress.json: a restarted player resumes after the last frame
+it sent.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+
+from uda_ros.constants import TOPIC_PREDICTION
+from uda_ros.errors import InputError
+from uda_ros.graph import SERVICE_ADAPT, TOPIC_MAP_INTEGRATED, TOPIC_SEQUENCE
+from uda_ros.graph.rounds import SequenceInfo
+from uda_ros.io import image_codec as codec
+from uda_ros.io.bag_reader import BagReader
+from uda_ros.io.topics import BagTopics
+from uda_ros.nodes import ros_convert as rc
+
+
+class BagPlayerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("bag_player_node")
+        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        bag = p("bag", "", "contract bag to play (rosbag2 directory or .mcap)")
+        self.rate = p("rate", 0.0, "real-time factor (0: as fast as flow control allows)")
+        self.flow_control = p("flow_control", True, "wait for the graph's acknowledgements of each frame")
+        self.ack_timeout = p("ack_timeout_s", 30.0, "seconds to wait for one frame's acknowledgements")
+        self.wait_for = p("wait_for", [TOPIC_PREDICTION], "topics that must echo every frame's stamp")
+        self.wait_for_posed = p("wait_for_posed", [TOPIC_MAP_INTEGRATED], "topics that must echo the stamp of "
+                                                                          "frames with a pose")
+        self.wait_for_nodes = p("wait_for_nodes", [], "node names whose subscriptions must be up before playing")
+        self.startup_timeout = p("startup_timeout_s", 300.0, "seconds to wait for those nodes")
+        self.start_delay = p("start_delay_s", 1.0, "pause after they are up, for DDS matching")
+        adapt_fraction = p("adapt_fraction", 0.8, "leading fraction of the frames that adapt; the rest test")
+        self.color_format = p("color_format", "rgb8", "colour encoding: rgb8, bgr8, jpeg or png (lossy jpeg changes "
+                                                      "Y* against uda-ros adapt)")
+        self.depth_encoding = p("depth_encoding", "32FC1", "depth encoding: 32FC1 (lossless) or 16UC1")
+        self.adapt_at_end = p("adapt_at_end", True, "call /uda/adapt after the last frame")
+        self.settle = p("settle_s", 2.0, "seconds between the last frame and /uda/adapt")
+        self.adapt_timeout = p("adapt_timeout_s", 60.0, "seconds to wait for the /uda/adapt service")
+        run_dir = Path(p("run_dir", "runs/graph", "run directory (progress in RUN_DIR/player)"))
+        resume = p("resume", True, "skip the frames a previous run of this player already sent")
+        depth = p("qos_depth", 10, "publisher queue depth")
+        if not bag:
+            raise InputError("parameter bag is required (bag:=PATH)")
+        if self.color_format not in codec.COLOR_FORMATS or self.depth_encoding not in codec.DEPTH_ENCODINGS:
+            raise InputError(f"color_format {self.color_format!r} / depth_encoding {self.depth_encoding!r} unknown")
+        if not 0.0 < adapt_fraction <= 1.0:
+            raise InputError(f"adapt_fraction must be in (0, 1], got {adapt_fraction}")
+
+        self.topics = BagTopics()
+        self.reader = BagReader(bag, self.topics)
+        self.progress_path = run_dir / "player" / "progress.json"
+        self.resume_after = (json.loads(self.progress_path.read_text())["last_stamp_ns"]
+                             if resume and self.progress_path.exists() else -1)
+        n_adapt = int(round(len(self.reader) * adapt_fraction))
+        stamps = [f.stamp_ns for f in self.reader]  # the split is over the frames the reader yields, like adapt's
+        self.sequence = SequenceInfo(source=str(Path(bag).resolve()), frames=len(stamps), adapt_frames=min(n_adapt, len(stamps)),
+                                     test_start_ns=stamps[n_adapt] if n_adapt < len(stamps) else None,
+                                     has_semantic_gt=self.reader.has_semantic_gt,
+                                     has_instance_gt=self.reader.has_instance_gt)
+        self._acks: dict[str, set[int]] = {}
+        self._acked = threading.Condition()
+        self.sent = 0
+        self.ack_timeouts = 0
+        self._stop = threading.Event()
+        self._warn = rc.WarnOnce(self)
+
+        t = self.topics
+        qos = rc.stream_qos(depth)
+        color_topic, color_type = ((t.color_compressed, codec.COMPRESSED_IMAGE)
+                                   if self.color_format in ("jpeg", "png") else (t.color, codec.IMAGE))
+        self._pubs = {name: self.create_publisher(rc.ros_type(msgtype), topic, qos) for name, topic, msgtype in (
+            ("color", color_topic, color_type), ("depth", t.depth, codec.IMAGE), ("info", t.camera_info, codec.CAMERA_INFO),
+            ("pose", t.pose, codec.POSE_STAMPED), ("gt", t.semantic_gt, codec.IMAGE), ("instance", t.instance_gt, codec.IMAGE))}
+        self._seq_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_SEQUENCE, rc.latched_qos())
+        self._seq_pub.publish(rc.string(self.sequence.to_json()))
+        self._adapt = self.create_client(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_ADAPT)
+        self.get_logger().info(f"{bag}: {len(stamps)} frames, {self.sequence.adapt_frames} adapt, test from "
+                               f"{self.sequence.test_start_ns} ns" + (f"; resuming after {self.resume_after} ns"
+                                                                      if self.resume_after >= 0 else ""))
+        self._worker = threading.Thread(target=self._play, daemon=True)
+        self._worker.start()
+
+    # --- acknowledgements ---------------------------------------------------------------------------
+
+    def _subscribe_acks(self) -> None:
+        """Subscribes to each acknowledgement topic with the type the graph advertises for it."""
+        for topic in dict.fromkeys([*self.wait_for, *self.wait_for_posed]):
+            deadline = time.monotonic() + self.startup_timeout
+            msgtype = None
+            while msgtype is None and time.monotonic() < deadline and not self._stop.is_set():
+                msgtype = dict(self.get_topic_names_and_types()).get(topic, [None])[0]
+                if msgtype is None:
+                    time.sleep(0.2)
+            if msgtype is None:
+                raise InputError(f"{topic}: nobody publishes it; cannot use it for flow control")
+            self._acks[topic] = set()
+            self.create_subscription(rc.ros_type(msgtype), topic,
+                                     rc.guarded(self, self._warn, topic, self._on_ack(topic, msgtype)),
+                                     rc.stream_qos(100), raw=True)
+
+    def _on_ack(self, topic: str, msgtype: str):
+        def take(raw: bytes) -> None:
+            stamp = rc.stamp_of(rc.decode(raw, msgtype, topic))
+            with self._acked:
+                self._acks[topic].add(stamp)
+                self._acked.notify_all()
+        return take
+
+    def _await_acks(self, stamp: int, topics: list[str]) -> None:
+        deadline = time.monotonic() + self.ack_timeout
+        with self._acked:
+            for topic in topics:
+                if not self._acked.wait_for(lambda: stamp in self._acks[topic] or self._stop.is_set(),
+                                            max(0.0, deadline - time.monotonic())):
+                    self.ack_timeouts += 1
+                    self.get_logger().warning(f"{topic}: no message for frame {stamp} ns within {self.ack_timeout:.0f} s")
+            for seen in self._acks.values():  # older stamps are never waited for again
+                seen.difference_update([s for s in seen if s <= stamp])
+
+    def _await_nodes(self) -> None:
+        deadline = time.monotonic() + self.startup_timeout
+        missing = list(self.wait_for_nodes)
+        while missing and time.monotonic() < deadline and not self._stop.is_set():
+            names = dict((n, ns) for n, ns in self.get_node_names_and_namespaces())
+            # Nodes create their subscriptions last, after loading models and maps: up = subscribed.
+            missing = [n for n in missing if not (n in names and self.get_subscriber_names_and_types_by_node(n, names[n]))]
+            if missing:
+                time.sleep(0.5)
+        if missing:
+            self.get_logger().warning(f"nodes not up after {self.startup_timeout:.0f} s: {', '.join(missing)}; playing anyway")
+
+    # --- playback -----------------------------------------------------------------------------------
+
+    def _publish(self, frame) -> None:
+        s, pub = frame.stamp_ns, self._pubs
+        pub["info"].publish(rc.encode(codec.encode_camera_info(frame.intrinsics, s)))
+        pub["depth"].publish(rc.encode(codec.encode_depth(frame.depth, s, self.depth_encoding)))
+        if frame.pose is not None:
+            pub["pose"].publish(rc.encode(codec.encode_pose(frame.pose, s)))
+        if frame.semantic_gt is not None:
+            pub["gt"].publish(rc.encode(codec.encode_mono8(frame.semantic_gt, s)))
+        if frame.instance_gt is not None:
+            pub["instance"].publish(rc.encode(codec.encode_instance(frame.instance_gt, s)))
+        pub["color"].publish(rc.encode(codec.encode_color(frame.rgb, s, self.color_format)))
+
+    def _play(self) -> None:
+        from uda_ros.eval.report import write_json
+
+        try:
+            self._await_nodes()
+            if self.flow_control:
+                self._subscribe_acks()
+        except InputError as exc:
+            self.get_logger().error(f"{exc}; playing without flow control")
+            self.flow_control = False
+        self._stop.wait(self.start_delay)
+        t_start, first, last, topics = time.monotonic(), None, None, []
+        for frame in self.reader:
+            if self._stop.is_set():
+                return
+            if frame.stamp_ns <= self.resume_after:
+                continue
+            first = frame.stamp_ns if first is None else first
+            if self.rate > 0:
+                self._stop.wait(max(0.0, t_start + (frame.stamp_ns - first) / 1e9 / self.rate - time.monotonic()))
+            self._publish(frame)
+            self.sent += 1
+            last = frame.stamp_ns
+            topics = self.wait_for + (self.wait_for_posed if frame.pose is not None else [])
+            if self.flow_control and self.rate == 0:
+                self._await_acks(last, topics)
+            write_json(self.progress_path, {"last_stamp_ns": last, "sent": self.sent})
+            if self.sent % 50 == 0:
+                self.get_logger().info(f"sent {self.sent} frames ({self.ack_timeouts} acknowledgement timeouts)")
+        if self.flow_control and self.rate > 0 and last is not None:
+            self._await_acks(last, topics)
+        self.get_logger().info(f"end of bag: {self.sent} frames sent, {self.ack_timeouts} acknowledgement timeouts")
+        self._stop.wait(self.settle)
+        if self.adapt_at_end and not self._stop.is_set():
+            self._call_adapt()
+
+    def _call_adapt(self) -> None:
+        if not self._adapt.wait_for_service(timeout_sec=self.adapt_timeout):
+            self.get_logger().error(f"{SERVICE_ADAPT}: service not available after {self.adapt_timeout:.0f} s")
+            return
+        done = threading.Event()
+        future = self._adapt.call_async(rc.ros_type("std_srvs/srv/Trigger").Request())
+        future.add_done_callback(lambda _: done.set())
+        if done.wait(self.adapt_timeout) and future.result() is not None:
+            self.get_logger().info(f"{SERVICE_ADAPT}: {future.result().message}")
+        else:
+            self.get_logger().error(f"{SERVICE_ADAPT}: no answer within {self.adapt_timeout:.0f} s")
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._acked:
+            self._acked.notify_all()
+        self._worker.join(timeout=5.0)
+
+
+def main(args: list[str] | None = None) -> None:
+    rc.run(BagPlayerNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,170 @@
+"""Semantic mapping node: depth + pose + Y* (exact stamps) -> semantic TSDF, snapshots, RViz mesh.
+
+Every synced frame is acknowledged on /uda/map/integrated (frame_id "integrated" or "skipped"),
+which the bag player's flow control waits for. Test frames (SequenceInfo) are acknowledged but
+never integrated. The map is saved atomically to its snapshot file every `snapshot_every`
+integrated frames, on the /uda/map/snapshot service (which the render node calls before a round)
+and on shutdown; a restarted node resumes from that file.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+
+from uda_ros.constants import FRAME_ID_MAP, TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_POSE, TOPIC_PREDICTION
+from uda_ros.errors import InputError
+from uda_ros.graph import SERVICE_MAP_SNAPSHOT, TOPIC_MAP_INTEGRATED, TOPIC_MAP_MESH, TOPIC_SEQUENCE
+from uda_ros.graph.rounds import SequenceInfo
+from uda_ros.graph.sync import ExactStampSync
+from uda_ros.io import image_codec as codec
+from uda_ros.mapping.config import MapConfig
+from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
+from uda_ros.nodes import ros_convert as rc
+
+
+class MappingNode(Node):
+    def __init__(self) -> None:
+        super().__init__("mapping_node")
+        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        self.depth_topic = p("depth_topic", TOPIC_DEPTH, "depth image (16UC1 mm or 32FC1 m), registered to colour")
+        self.pose_topic = p("pose_topic", TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
+        self.pred_topic = p("prediction_topic", TOPIC_PREDICTION, "Y* mono8 labels to fuse")
+        info_topic = p("camera_info_topic", TOPIC_CAMERA_INFO, "camera intrinsics (the latest is used)")
+        run_dir = Path(p("run_dir", "runs/graph", "run directory (snapshot default: RUN_DIR/mapping/map.npz)"))
+        snapshot = p("snapshot", "", "map snapshot file (empty: RUN_DIR/mapping/map.npz); needs a filesystem "
+                                     "shared with the render node")
+        voxel_size = p("voxel_size", 0.05, "voxel size in metres (a restored snapshot keeps its own)")
+        budget = p("memory_budget_mb", 2048.0, "hard cap on the map's voxel storage")
+        restore = p("restore", True, "resume from the snapshot file when it exists")
+        self.snapshot_every = p("snapshot_every", 50, "integrated frames between periodic snapshots (0: only on "
+                                                      "request and shutdown)")
+        mesh_period = p("mesh_period_s", 5.0, "seconds between mesh markers (0: off)")
+        self.mesh_max_triangles = p("mesh_max_triangles", 30000, "triangles per mesh marker at most")
+        capacity = p("sync_capacity", 30, "messages buffered per topic while waiting for the rest of a frame")
+        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+                            p("qos_reliability", "reliable", "reliable or best_effort"))
+        log_period = p("log_period_s", 10.0, "seconds between progress lines")
+
+        self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
+        self.tsdf = None
+        if restore and self.snapshot_path.exists():
+            try:
+                self.tsdf = SemanticTSDF.load(self.snapshot_path)
+                self.get_logger().info(f"restored {self.snapshot_path}: {self.tsdf.frames_integrated} frames, "
+                                       f"{self.tsdf.num_blocks} blocks")
+            except InputError as exc:
+                self.get_logger().warning(f"{exc}; starting an empty map")
+        if self.tsdf is None:
+            self.tsdf = SemanticTSDF(MapConfig(voxel_size=voxel_size, memory_budget_mb=budget))
+        self.sequence = SequenceInfo()
+        self.intrinsics = None
+        self.acked = {"integrated": 0, "skipped": 0}
+        self._since_snapshot = 0
+        self._mesh_integrated = 0  # an empty map has no mesh to show
+        self._warn = rc.WarnOnce(self)
+        self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=capacity)
+
+        self._ack = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_MAP_INTEGRATED, rc.stream_qos(100))
+        self._mesh = self.create_publisher(rc.ros_type(rc.MARKER), TOPIC_MAP_MESH, rc.latched_qos())
+        self.create_service(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_MAP_SNAPSHOT, self._on_snapshot)
+        self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
+                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.latched_qos(), raw=True)
+        self.create_subscription(rc.ros_type(codec.CAMERA_INFO), info_topic,
+                                 rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
+        for topic, decoder, msgtype in ((self.depth_topic, codec.decode_depth, codec.IMAGE),
+                                        (self.pose_topic, None, codec.POSE_STAMPED),
+                                        (self.pred_topic, codec.decode_mono8, codec.IMAGE)):
+            self.create_subscription(rc.ros_type(msgtype), topic,
+                                     rc.guarded(self, self._warn, topic, self._on_part(topic, msgtype, decoder)), qos,
+                                     raw=True)
+        if mesh_period > 0:
+            self.create_timer(mesh_period, rc.guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
+        self.create_timer(log_period, self._report)
+
+    def _on_sequence(self, raw: bytes) -> None:
+        self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+
+    def _on_info(self, topic: str):
+        def take(raw: bytes) -> None:
+            self.intrinsics = codec.decode_camera_info(rc.decode(raw, codec.CAMERA_INFO, topic), topic)
+        return take
+
+    def _on_part(self, topic: str, msgtype: str, decoder):
+        def take(raw: bytes) -> None:
+            msg = rc.decode(raw, msgtype, topic)
+            if decoder is None:
+                value = codec.decode_pose(msg)
+                if value is None:  # still synced, so the frame is acknowledged as skipped
+                    self._warn(topic, f"{topic}: pose at {codec.stamp_ns(msg)} ns has NaN/inf values; frame not integrated")
+            else:
+                value = decoder(msg, topic)
+            match = self.sync.add(topic, codec.stamp_ns(msg), value)
+            if match is not None:
+                self._integrate(match.stamp_ns, match.items)
+        return take
+
+    def _integrate(self, stamp: int, parts: dict) -> None:
+        done = False
+        if self.sequence.is_test(stamp):
+            pass  # test frames are segmented and evaluated, never mapped
+        elif self.intrinsics is None:
+            self._warn(self.depth_topic, f"frame at {stamp} ns: no camera_info received yet; frame not integrated")
+        else:
+            try:
+                done = self.tsdf.integrate(parts[self.depth_topic], self.intrinsics, parts[self.pose_topic],
+                                           parts[self.pred_topic])
+            except (ValueError, MapMemoryError) as exc:  # depth, labels and camera_info disagree in size; map full
+                self._warn(self.depth_topic, f"frame at {stamp} ns not integrated: {exc}")
+        status = "integrated" if done else "skipped"
+        self.acked[status] += 1
+        self._ack.publish(rc.stamp_header(stamp, status))
+        if done:
+            self._since_snapshot += 1
+            if self.snapshot_every and self._since_snapshot >= self.snapshot_every:
+                self._save()
+
+    def _save(self) -> Path:
+        t0 = time.perf_counter()
+        self.tsdf.save(self.snapshot_path)
+        self._since_snapshot = 0
+        self.get_logger().info(f"snapshot {self.snapshot_path} ({self.tsdf.frames_integrated} frames, "
+                               f"{time.perf_counter() - t0:.2f} s)")
+        return self.snapshot_path
+
+    def _on_snapshot(self, request, response):
+        try:
+            response.message = str(self._save().resolve())
+            response.success = True
+        except OSError as exc:
+            response.success, response.message = False, f"{self.snapshot_path}: {exc}"
+        return response
+
+    def _publish_mesh(self) -> None:
+        if self.tsdf.frames_integrated == self._mesh_integrated or self._mesh.get_subscription_count() == 0:
+            return
+        self._mesh_integrated = self.tsdf.frames_integrated
+        vertices, labels = rc.labeled_mesh(self.tsdf, self.mesh_max_triangles)
+        self._mesh.publish(rc.mesh_marker(vertices, labels, self.get_clock().now().nanoseconds, FRAME_ID_MAP))
+
+    def _report(self) -> None:
+        s = self.sync.stats
+        self.get_logger().info(
+            f"frames integrated {self.acked['integrated']}, skipped {self.acked['skipped']} (map: "
+            f"{self.tsdf.frames_integrated} frames, {self.tsdf.num_blocks} blocks, {self.tsdf.memory_bytes / 2**20:.0f} MB); "
+            f"sync: dropped {s.dropped}, incomplete {s.superseded}, rejected {sum(s.rejected.values())}, "
+            f"pending {max(self.sync.pending().values())}")
+
+    def close(self) -> None:
+        if self._since_snapshot:
+            self._save()
+
+
+def main(args: list[str] | None = None) -> None:
+    rc.run(MappingNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,277 @@
+"""Label rendering node: selects the adapt keyframes, runs the adaptation rounds, renders Y^MC.
+
+Keyframes are chosen from the adapt frames (rounds.KeyframeSelector), stored (pose, intrinsics) in
+RUN_DIR/render/keyframes and announced on /uda/keyframe so the refine and trainer nodes keep their
+colour. A frame is seen on camera_info and pose; one whose stamp never gets a pose (known once a
+later pose arrives, or at the end of the sequence) is a keyframe without pose, rendered all
+unlabeled, as `uda-ros adapt` does. A round (rounds.RoundScheduler: every_n_keyframes, or the /uda/adapt
+service at the end of the sequence) asks the mapper for a fresh snapshot, announces itself on
+/uda/round, waits until the trainer is collecting it, and publishes Y^MC of every keyframe so far
+on /uda/labels/multiview with the keyframe's stamp. A new round waits for the trainer to finish the
+previous one. State (keyframes, rounds) is saved after every change, so a restart resumes.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from rclpy.node import Node
+
+from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE
+from uda_ros.errors import InputError
+from uda_ros.frames import CameraIntrinsics
+from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS,
+                           TOPIC_SEQUENCE)
+from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.rounds import KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler, SequenceInfo
+from uda_ros.io import image_codec as codec
+from uda_ros.mapping.label_renderer import LabelRenderer
+from uda_ros.mapping.semantic_tsdf import SemanticTSDF
+from uda_ros.nodes import ros_convert as rc
+
+
+class RenderNode(Node):
+    def __init__(self) -> None:
+        super().__init__("render_node")
+        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        pose_topic = p("pose_topic", TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
+        info_topic = p("camera_info_topic", TOPIC_CAMERA_INFO, "camera intrinsics (the latest is used)")
+        out_topic = p("multiview_topic", TOPIC_MULTIVIEW, "Y^MC mono8 per keyframe, stamped like the keyframe")
+        run_dir = Path(p("run_dir", "runs/graph", "run directory (state in RUN_DIR/render)"))
+        snapshot = p("snapshot", "", "map snapshot to render from when the mapper's snapshot service does not "
+                                     "answer (empty: RUN_DIR/mapping/map.npz)")
+        try:
+            rounds = RoundConfig(p("mode", "end_of_sequence", "end_of_sequence or every_n_keyframes"),
+                                 p("every_n", 50, "every_n_keyframes: new keyframes per round"))
+            keyframes = KeyframeConfig(p("keyframe_stride", 1, "every n-th posed adapt frame is a keyframe candidate"),
+                                       p("min_translation_m", 0.0, "candidate needs this much motion since the last "
+                                                                   "keyframe (0: off)"),
+                                       p("min_rotation_deg", 0.0, "... or this much rotation (0: off)"))
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        self.snapshot_timeout = p("snapshot_timeout_s", 60.0, "seconds to wait for the mapper's snapshot")
+        self.handshake_timeout = p("handshake_timeout_s", 30.0, "seconds to wait for the trainer to collect a round")
+        self.round_wait = p("round_wait_s", 3600.0, "seconds a due round waits for the trainer's previous round")
+        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+                            p("qos_reliability", "reliable", "reliable or best_effort"))
+        log_period = p("log_period_s", 10.0, "seconds between progress lines")
+
+        self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
+        self.state_path = run_dir / "render" / "state.json"
+        self.store = FrameStore(run_dir / "render" / "keyframes")
+        state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {}
+        self.scheduler = RoundScheduler(rounds, state.get("scheduler"))
+        self.selector = KeyframeSelector(keyframes, state.get("selector"))
+        if state:
+            self.get_logger().info(f"resumed: {len(self.scheduler.keyframes)} keyframes, "
+                                   f"{self.scheduler.rounds_started} rounds started")
+        self.sequence = SequenceInfo()
+        self.intrinsics: CameraIntrinsics | None = None
+        self.trainer_status: dict = {}
+        self._early: collections.deque[tuple[int, np.ndarray]] = collections.deque(maxlen=30)
+        self._unposed: collections.deque[int] = collections.deque(maxlen=100)  # camera_info stamps without pose yet
+        self._last_pose_stamp = -1
+        self._final_requested = False
+        self._round_started_at = 0.0
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._warn = rc.WarnOnce(self)
+
+        self._keyframe_pub = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_KEYFRAME, rc.stream_qos(100))
+        self._round_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND, rc.latched_qos())
+        self._labels_pub = self.create_publisher(rc.ros_type(codec.IMAGE), out_topic, rc.stream_qos(1000))
+        self._snapshot_client = self.create_client(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_MAP_SNAPSHOT)
+        self.create_service(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_ADAPT, self._on_adapt)
+        self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
+                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.latched_qos(), raw=True)
+        self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS,
+                                 rc.guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_status), rc.latched_qos(),
+                                 raw=True)
+        self.create_subscription(rc.ros_type(codec.CAMERA_INFO), info_topic,
+                                 rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
+        self.create_subscription(rc.ros_type(codec.POSE_STAMPED), pose_topic,
+                                 rc.guarded(self, self._warn, pose_topic, self._on_pose(pose_topic)), qos, raw=True)
+        self._worker = threading.Thread(target=self._round_loop, daemon=True)
+        self._worker.start()
+        self.create_timer(log_period, self._report)
+
+    # --- inputs -------------------------------------------------------------------------------------
+
+    def _on_sequence(self, raw: bytes) -> None:
+        self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+
+    def _on_status(self, raw: bytes) -> None:
+        self.trainer_status = json.loads(rc.decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
+        self._wake.set()
+
+    def _on_info(self, topic: str):
+        def take(raw: bytes) -> None:
+            msg = rc.decode(raw, codec.CAMERA_INFO, topic)
+            self.intrinsics = codec.decode_camera_info(msg, topic)
+            stamp = codec.stamp_ns(msg)
+            with self._lock:
+                if not self.sequence.is_test(stamp) and stamp > self._last_pose_stamp:
+                    self._unposed.append(stamp)  # a camera frame; it has a pose if one comes with its stamp
+            while self._early:  # poses that arrived before the first camera_info
+                self._offer(*self._early.popleft())
+        return take
+
+    def _on_pose(self, topic: str):
+        def take(raw: bytes) -> None:
+            msg = rc.decode(raw, codec.POSE_STAMPED, topic)
+            stamp, pose = codec.stamp_ns(msg), codec.decode_pose(msg)
+            if pose is None:
+                raise InputError(f"{topic}: pose at {stamp} ns has NaN/inf values; the frame gets no view of the map")
+            if self.sequence.is_test(stamp):
+                return
+            if self.intrinsics is None:
+                self._early.append((stamp, pose))  # camera_info is a different topic: it may come a little later
+                return
+            self._offer(stamp, pose)
+        return take
+
+    def _offer(self, stamp: int, pose: np.ndarray | None) -> None:
+        """One adapt frame for the keyframe selector; frames seen only on camera_info before it had no pose."""
+        with self._lock:
+            if pose is not None:
+                while self._unposed and self._unposed[0] < stamp:
+                    self._offer_locked(self._unposed.popleft(), None)
+                while self._unposed and self._unposed[0] <= stamp:
+                    self._unposed.popleft()
+                self._last_pose_stamp = max(self._last_pose_stamp, stamp)
+            self._offer_locked(stamp, pose)
+        if self.scheduler.due():
+            self._wake.set()
+
+    def _offer_locked(self, stamp: int, pose: np.ndarray | None) -> None:
+        if self.scheduler.keyframes and stamp <= self.scheduler.keyframes[-1]:
+            raise InputError(f"frame at {stamp} ns is not newer than the last keyframe; skipped")
+        if not self.selector.offer(pose):
+            return
+        k = self.intrinsics
+        arrays = {"camera": np.array([k.width, k.height, k.fx, k.fy, k.cx, k.cy])}
+        if pose is not None:
+            arrays["pose"] = pose
+        self.store.put_many(stamp, arrays)
+        self.scheduler.add_keyframe(stamp)
+        self._save_state()
+        self._keyframe_pub.publish(rc.stamp_header(stamp, "adapt"))
+
+    def _on_adapt(self, request, response):
+        with self._lock:
+            while self._unposed:  # the sequence is over: frames that never got a pose have none
+                self._offer_locked(self._unposed.popleft(), None)
+            n = len(self.scheduler.keyframes)
+            self._final_requested = n > 0
+        response.success = n > 0
+        response.message = (f"final round requested over {n} keyframes" if n else "no keyframes yet: nothing to adapt on")
+        self.get_logger().info(f"/uda/adapt: {response.message}")
+        self._wake.set()
+        return response
+
+    def _save_state(self) -> None:
+        from uda_ros.eval.report import write_json
+
+        write_json(self.state_path, {"scheduler": self.scheduler.to_dict(), "selector": self.selector.to_dict()})
+
+    # --- rounds -------------------------------------------------------------------------------------
+
+    def _trainer_idle(self) -> bool:
+        """The trainer has finished the last round started (or never got one, or gave no news for too long)."""
+        last = self.scheduler.rounds_started - 1
+        if last < 0 or (self.trainer_status.get("round") == last and self.trainer_status.get("state") in ("done", "failed")):
+            return True
+        if time.monotonic() - self._round_started_at > self.round_wait:
+            self.get_logger().warning(f"trainer has not finished round {last} in {self.round_wait:.0f} s; starting the next")
+            return True
+        return False
+
+    def _round_loop(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(1.0)
+            self._wake.clear()
+            with self._lock:
+                final = self._final_requested
+                wanted = final or self.scheduler.due()
+            if wanted and self._trainer_idle():
+                try:
+                    self._run_round(final)
+                except InputError as exc:
+                    self.get_logger().error(f"round not run: {exc}")
+                    self._stop.wait(5.0)
+                    self._wake.set()
+
+    def _snapshot(self) -> Path:
+        """A fresh snapshot from the mapper, else the last one on disk."""
+        if self._snapshot_client.wait_for_service(timeout_sec=min(5.0, self.snapshot_timeout)):
+            done = threading.Event()
+            future = self._snapshot_client.call_async(rc.ros_type("std_srvs/srv/Trigger").Request())
+            future.add_done_callback(lambda _: done.set())
+            if done.wait(self.snapshot_timeout) and future.result() is not None and future.result().success:
+                return Path(future.result().message)
+            self.get_logger().warning(f"mapper snapshot failed or timed out; using {self.snapshot_path}")
+        else:
+            self.get_logger().warning(f"mapper snapshot service not available; using {self.snapshot_path}")
+        if not self.snapshot_path.exists():
+            raise InputError(f"{self.snapshot_path}: no map snapshot to render from")
+        return self.snapshot_path
+
+    def _run_round(self, final: bool) -> None:
+        t0 = time.perf_counter()
+        path = self._snapshot()
+        tsdf = SemanticTSDF.load(path)
+        with self._lock:
+            rnd = self.scheduler.start_round(final=final)
+            self._final_requested = self._final_requested and not final
+            self._save_state()
+        rnd = dataclasses.replace(rnd, map_snapshot=str(path), map_frames_integrated=tsdf.frames_integrated,
+                                  voxel_size=tsdf.cfg.voxel_size)
+        self._round_started_at = time.monotonic()
+        self._round_pub.publish(rc.string(rnd.to_json()))
+        self.get_logger().info(f"round {rnd.index} ({'final' if final else 'online'}): {len(rnd.keyframes)} keyframes, "
+                               f"map of {tsdf.frames_integrated} frames")
+        self._await_collecting(rnd)
+        renderer = LabelRenderer(tsdf)
+        for stamp in rnd.keyframes:
+            if self._stop.is_set():
+                return
+            w, h, fx, fy, cx, cy = self.store.get(stamp, "camera").tolist()
+            pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None  # None: all unlabeled
+            labels = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose).labels
+            self._labels_pub.publish(rc.encode(codec.encode_mono8(labels, stamp, FRAME_ID_CAMERA)))
+        self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
+                               f"({time.perf_counter() - t0:.1f} s)")
+
+    def _await_collecting(self, rnd: Round) -> None:
+        deadline = time.monotonic() + self.handshake_timeout
+        while time.monotonic() < deadline and not self._stop.is_set():
+            if self.trainer_status.get("round") == rnd.index and self.trainer_status.get("state") != "idle":
+                return
+            time.sleep(0.05)
+        self.get_logger().warning(f"trainer did not acknowledge round {rnd.index} in {self.handshake_timeout:.0f} s; "
+                                  "publishing Y^MC anyway")
+
+    def _report(self) -> None:
+        status = self.trainer_status
+        self.get_logger().info(f"keyframes {len(self.scheduler.keyframes)}, rounds started {self.scheduler.rounds_started}"
+                               f", trainer: {status.get('state', 'no news')} (round {status.get('round', '-')})")
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        self._worker.join(timeout=5.0)
+
+
+def main(args: list[str] | None = None) -> None:
+    rc.run(RenderNode, args)
+
+
+if __name__ == "__main__":
+    main()

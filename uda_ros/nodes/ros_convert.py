@@ -1,0 +1,240 @@
+"""What every node shares: ROS 2 messages <-> numpy through uda_ros.io.image_codec, QoS, parameters, main().
+
+Nodes subscribe and publish serialized messages (rclpy raw=True / publish(bytes)): the CDR bytes on
+the wire are exactly what rosbags reads and writes, so image_codec's decoders and encoders (the
+same ones the bag reader and writer use) serve the live topics too, with no second conversion
+path and no per-pixel Python. A message that does not decode, or decodes to something invalid,
+raises InputError naming the topic; guarded() turns that into a throttled warning and the
+message is skipped, so no bad message stops a node.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rcl_interfaces.msg import ParameterDescriptor
+
+from uda_ros.constants import NYU40_PALETTE
+from uda_ros.errors import InputError
+from uda_ros.graph.sync import StampRejected
+from uda_ros.io import image_codec as codec
+
+Msg = codec.Msg
+HEADER = "std_msgs/msg/Header"
+MARKER = "visualization_msgs/msg/Marker"
+
+
+# --- messages ---------------------------------------------------------------------------------------
+
+
+def ros_type(msgtype: str) -> type:
+    """The rclpy message class of a type name such as "sensor_msgs/msg/Image"."""
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def decode(raw: bytes, msgtype: str, topic: str) -> Msg:
+    """Serialized message from a raw subscription -> rosbags message (what image_codec decodes)."""
+    try:
+        return codec.deserialize(raw, msgtype)
+    except Exception as exc:  # noqa: BLE001 - truncated or foreign bytes raise assorted errors
+        raise InputError(f"{topic}: not a valid {msgtype} message ({type(exc).__name__}: {exc})") from None
+
+
+def encode(msg: Msg) -> bytes:
+    """rosbags message (what image_codec encodes) -> bytes for Publisher.publish."""
+    return bytes(codec.serialize(msg))
+
+
+def stamp_of(msg: Msg) -> int:
+    """header.stamp of a message in nanoseconds, or the stamp of a std_msgs/Header itself."""
+    stamp = getattr(msg, "header", msg).stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def stamp_header(stamp_ns: int, frame_id: str) -> bytes:
+    """A std_msgs/Header message: the graph's acknowledgements and keyframe announcements."""
+    return encode(codec.header(stamp_ns, frame_id))
+
+
+def string(text: str) -> bytes:
+    return encode(codec.encode_string(text))
+
+
+def labeled_mesh(tsdf, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle soup (3T, 3) of the map surface and each vertex's NYU40 id, at most max_triangles triangles.
+
+    The id is the cached argmax label of the voxel nearest the vertex (0 = no evidence). This map
+    query is the mesh's only semantic step; it would sit better in uda_ros.mapping beside the
+    renderer, which exposes no mesh yet.
+    """
+    import open3d.core as o3c
+
+    empty = np.zeros((0, 3), np.float32), np.zeros(0, np.uint8)
+    if tsdf.num_blocks == 0:
+        return empty
+    try:
+        # Weights count observations; Open3D keeps weight > threshold, the renderer weight >= min_weight.
+        mesh = tsdf.vbg.extract_triangle_mesh(tsdf.cfg.min_weight - 0.5)
+    except RuntimeError:  # Open3D raises instead of returning an empty mesh
+        return empty
+    vertices = mesh.vertex.positions.numpy()
+    triangles = mesh.triangle.indices.numpy()
+    if len(triangles) > max_triangles:  # an evenly thinned preview; the map itself is untouched
+        triangles = triangles[:: -(-len(triangles) // max_triangles)]
+    res = tsdf.cfg.block_resolution
+    voxel = np.floor(vertices / tsdf.cfg.voxel_size + 0.5).astype(np.int64)
+    block = np.floor_divide(voxel, res)
+    local = voxel - block * res
+    buf, found = tsdf.vbg.hashmap().find(o3c.Tensor(block.astype(np.int32)))
+    buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
+    index = buf * res**3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0]
+    labels = np.where(found, tsdf.voxel_labels()[np.where(found, index, 0)], 0).astype(np.uint8)
+    soup = triangles.reshape(-1)
+    return vertices[soup], labels[soup]
+
+
+def mesh_marker(vertices: np.ndarray, labels: np.ndarray, stamp_ns: int, frame_id: str, *, ns: str = "semantic_map") -> bytes:
+    """TRIANGLE_LIST Marker from (3T, 3) triangle-soup vertices and their NYU40 ids (NYU40 palette colours)."""
+    t = codec.typestore().types
+    point, rgba = t["geometry_msgs/msg/Point"], t["std_msgs/msg/ColorRGBA"]
+    colours = NYU40_PALETTE[np.clip(labels, 0, len(NYU40_PALETTE) - 1)] / 255.0
+    msg = t[MARKER](
+        header=codec.header(stamp_ns, frame_id), ns=ns, id=0, type=t[MARKER].TRIANGLE_LIST, action=t[MARKER].ADD,
+        pose=t["geometry_msgs/msg/Pose"](position=point(x=0.0, y=0.0, z=0.0),
+                                         orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+        scale=t["geometry_msgs/msg/Vector3"](x=1.0, y=1.0, z=1.0), color=rgba(r=1.0, g=1.0, b=1.0, a=1.0),
+        lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False,
+        points=[point(x=x, y=y, z=z) for x, y, z in np.asarray(vertices, np.float64).tolist()],
+        colors=[rgba(r=r, g=g, b=b, a=1.0) for r, g, b in colours.tolist()],
+        texture_resource="",
+        texture=t[codec.COMPRESSED_IMAGE](header=codec.header(0, ""), format="", data=np.zeros(0, np.uint8)),
+        uv_coordinates=[], text="", mesh_resource="",
+        mesh_file=t["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
+        mesh_use_embedded_materials=False,
+    )
+    return encode(msg)
+
+
+# --- QoS ----------------------------------------------------------------------------------------------
+
+
+def stream_qos(depth: int = 10, reliability: str = "reliable") -> QoSProfile:
+    """Per-frame topics. best_effort is needed to hear camera drivers that publish best effort."""
+    if reliability not in ("reliable", "best_effort"):
+        raise InputError(f"qos reliability must be reliable or best_effort, got {reliability!r}")
+    policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=policy)
+
+
+def latched_qos() -> QoSProfile:
+    """Last value kept for late joiners and restarted nodes (sequence info, rounds, model updates)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# --- parameters ----------------------------------------------------------------------------------------
+
+
+def declare(node: Node, name: str, default: Any, description: str) -> Any:
+    """Declare a parameter with its description; returns its value (from the command line or a YAML file)."""
+    descriptor = ParameterDescriptor(description=description)
+    if isinstance(default, list) and not default:
+        # An empty list has no element type to infer; all list parameters here are string lists.
+        descriptor.type = Parameter.Type.STRING_ARRAY.value
+        return list(node.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value or [])
+    value = node.declare_parameter(name, default, descriptor).value
+    # An empty list given on the command line or in YAML (`[]`) arrives untyped, as no value.
+    return list(value or []) if isinstance(default, list) else value
+
+
+# --- callbacks --------------------------------------------------------------------------------------
+
+
+class WarnOnce:
+    """Throttled warnings: each kind of problem on a topic is logged at once, then once per period with a count.
+
+    A kind is the message with its numbers blanked, so a camera sending the same bad frame at 30 Hz
+    gives one line every period, while a different problem on the same topic is still logged at once.
+    """
+
+    def __init__(self, node: Node, period_s: float = 5.0) -> None:
+        self._node, self._period = node, period_s
+        self._last: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, topic: str, text: str) -> None:
+        if not text.startswith(topic):
+            text = f"{topic}: {text}"
+        kind = re.sub(r"\d+", "#", text)
+        with self._lock:
+            n = self.counts[topic] = self.counts.get(topic, 0) + 1
+            now = time.monotonic()
+            if now - self._last.get(kind, -1e9) < self._period:
+                return
+            self._last[kind] = now
+        self._node.get_logger().warning(f"{text} [{n} skipped on this topic so far]")
+
+
+def guarded(node: Node, warn: WarnOnce, topic: str, fn: Callable[..., None]) -> Callable[..., None]:
+    """A subscription (or timer) callback that skips and reports bad messages instead of raising into the executor."""
+
+    def callback(*msg: Any) -> None:
+        try:
+            fn(*msg)
+        except (InputError, StampRejected, ValueError) as exc:
+            warn(topic, str(exc))
+        except Exception:  # noqa: BLE001 - one message must never take a robot's node down
+            node.get_logger().error(f"{topic}: message skipped after an unexpected error:\n{traceback.format_exc()}")
+
+    return callback
+
+
+# --- main ----------------------------------------------------------------------------------------------
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
+    """rclpy main loop of one node executable: init, spin until SIGINT/SIGTERM, close, shut down.
+
+    The signals only ask the loop to stop between callbacks (a map update or a file write is never cut
+    in half), and the context stays valid until the node's close() (stop workers, write final
+    files) has run, so close() can still log and publish.
+    Bad parameters (InputError) end the process with one line and exit status 2, like the CLI.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,273 @@
+"""Trainer node: collects training pairs, fine-tunes per round, publishes the new model, writes the report.
+
+On disk (RUN_DIR/trainer), so that a restart loses nothing already received:
+  frames/   colour, Y* ("pt") and ground truth of every announced keyframe (exact-stamp synced);
+  test/     colour and ground truth of the test frames (SequenceInfo.test_start_ns onwards);
+  round_NNN/  the announcement (round.json), the round's Y^MC ("mc") and Y^IR ("ir_g", "ir_i") in
+             labels/, its checkpoints, and done.json or failed.json when it is over.
+A round (announced on /uda/round, or unfinished on disk after a restart) is collected until every
+keyframe is complete or no label has arrived for label_timeout_s, then rounds.run_round fine-tunes
+and evaluates it with the stages of `uda-ros adapt`; the deployed strategy's checkpoint is published
+on /uda/model/update (latched). The final round writes RUN_DIR/report.json + report.md like
+`uda-ros adapt` (RUN_DIR/failed.json when it fails). Progress is published on /uda/round/status
+(latched): collecting, training, done or failed.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import traceback
+from pathlib import Path
+
+from rclpy.node import Node
+
+from uda_ros.constants import (STRATEGIES, TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
+                               TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_SEMANTIC_GT)
+from uda_ros.errors import InputError
+from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
+from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.rounds import Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
+from uda_ros.graph.sync import ExactStampSync
+from uda_ros.io import image_codec as codec
+from uda_ros.nodes import ros_convert as rc
+
+
+class TrainerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("trainer_node")
+        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        self.run_dir = Path(p("run_dir", "runs/graph", "run directory: report.json, report.md; state in RUN_DIR/trainer"))
+        model = p("model", "", "source checkpoint every strategy is fine-tuned from (empty: the committed default)")
+        try:
+            self.cfg = TrainerConfig(
+                strategy=p("strategy", "ir_gi", "strategy whose model the segmentation node gets: mc, ir_g, ir_i, ir_gi"),
+                strategies=tuple(p("strategies", list(STRATEGIES), "strategies trained and evaluated in the final round")),
+                epochs=p("epochs", 10, "fine-tuning epochs (ir_gi runs half)"), lr=p("lr", 1e-5, "learning rate"),
+                batch_size=p("batch_size", 4, "batch size"), seed=p("seed", 0, "training seed"),
+                device=p("device", "cpu", "torch device: cpu or cuda"), figure_rows=p("figure_rows", 4, "rows per figure"))
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
+        color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic")
+        compressed_topic = p("color_compressed_topic", TOPIC_COLOR_COMPRESSED, "compressed colour topic")
+        self.pred_topic = p("prediction_topic", TOPIC_PREDICTION, "Y* of the current model")
+        self.gt_topic = p("semantic_gt_topic", TOPIC_SEMANTIC_GT, "mono8 ground truth (evaluation only)")
+        label_topics = {"mc": p("multiview_topic", TOPIC_MULTIVIEW, "Y^MC"),
+                        "ir_g": p("grid_topic", TOPIC_REFINED_GRID, "Y^IR grid"),
+                        "ir_i": p("informed_topic", TOPIC_REFINED_INFORMED, "Y^IR informed")}
+        update_topic = p("model_update_topic", TOPIC_MODEL_UPDATE, "where new checkpoint paths are published")
+        self.capacity = p("sync_capacity", 30, "messages buffered per topic while waiting for the rest of a frame")
+        self.label_timeout = p("label_timeout_s", 60.0, "a round trains once no label arrived for this long")
+        self.frame_grace = p("frame_grace_s", 5.0, "after this long a round stops waiting for keyframes whose "
+                                                   "colour/Y* were never stored")
+        threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
+        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+                            p("qos_reliability", "reliable", "reliable or best_effort"))
+        log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        if transport not in ("raw", "compressed"):
+            raise InputError(f"color_transport must be raw or compressed, got {transport!r}")
+
+        import torch
+
+        from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
+
+        if threads > 0:
+            torch.set_num_threads(threads)
+        self.model_path = Path(model) if model else default_checkpoint_path()
+        self.source_model, meta = load_checkpoint(self.model_path, device=self.cfg.device)
+        self.model_name = meta.get("model_name") or getattr(self.source_model, "model_name", None)
+        self.state_dir = self.run_dir / "trainer"
+        self.frames = FrameStore(self.state_dir / "frames")
+        self.test = FrameStore(self.state_dir / "test")
+        self.color_topic, color_type = ((color_topic, codec.IMAGE) if transport == "raw"
+                                        else (compressed_topic, codec.COMPRESSED_IMAGE))
+        self.sequence = SequenceInfo()
+        self._make_syncs()
+        self.round: Round | None = None  # the round being collected or trained
+        self._last_label = self._round_started = 0.0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._warn = rc.WarnOnce(self)
+
+        self._status_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS, rc.latched_qos())
+        self._update_pub = self.create_publisher(rc.ros_type(codec.STRING), update_topic, rc.latched_qos())
+        self._republish_last_model()
+        self._resume_round()
+        sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
+            rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, fn), q, raw=True)
+        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.latched_qos())
+        sub(codec.STRING, TOPIC_ROUND, self._on_round, rc.latched_qos())
+        sub(color_type, self.color_topic, self._on_frame_part(self.color_topic, color_type, codec.decode_color))
+        sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))
+        sub(codec.IMAGE, self.gt_topic, self._on_frame_part(self.gt_topic, codec.IMAGE, codec.decode_mono8))
+        sub(rc.HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, rc.HEADER, None), rc.stream_qos(100))
+        for name, topic in label_topics.items():
+            sub(codec.IMAGE, topic, self._on_label(name, topic), rc.stream_qos(1000))
+        self._worker = threading.Thread(target=self._round_loop, daemon=True)
+        self._worker.start()
+        self.create_timer(log_period, self._report)
+
+    # --- collecting ---------------------------------------------------------------------------------
+
+    def _make_syncs(self) -> None:
+        gt = [self.gt_topic] if self.sequence.has_semantic_gt else []
+        self.keyframe_sync = ExactStampSync([self.color_topic, self.pred_topic, TOPIC_KEYFRAME, *gt], capacity=self.capacity)
+        self.test_sync = ExactStampSync([self.color_topic, self.gt_topic], capacity=self.capacity)
+
+    def _on_sequence(self, raw: bytes) -> None:
+        sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+        if sequence != self.sequence:
+            self.sequence = sequence
+            self._make_syncs()
+            self.get_logger().info(f"sequence {sequence.source}: test frames from {sequence.test_start_ns} ns, "
+                                   f"ground truth {'yes' if sequence.has_semantic_gt else 'no'}")
+
+    def _on_frame_part(self, topic: str, msgtype: str, decoder):
+        names = {self.color_topic: "rgb", self.pred_topic: "pt", self.gt_topic: "gt"}
+
+        def take(raw: bytes) -> None:
+            msg = rc.decode(raw, msgtype, topic)
+            stamp, value = rc.stamp_of(msg), None if decoder is None else decoder(msg, topic)
+            test = self.sequence.is_test(stamp)
+            if test and topic in (self.color_topic, self.gt_topic):
+                match, store = self.test_sync.add(topic, stamp, value), self.test
+            elif not test:
+                match, store = self.keyframe_sync.add(topic, stamp, value), self.frames
+            else:
+                return
+            if match is not None:
+                store.put_many(match.stamp_ns, {names[t]: v for t, v in match.items.items() if t in names})
+        return take
+
+    def _on_label(self, name: str, topic: str):
+        def take(raw: bytes) -> None:
+            msg = rc.decode(raw, codec.IMAGE, topic)
+            stamp = codec.stamp_ns(msg)
+            with self._lock:
+                rnd = self.round
+                if rnd is None or stamp not in rnd.keyframes:
+                    return  # not for the round being collected (e.g. a late label of a finished round)
+                self._labels(rnd).put(stamp, name, codec.decode_mono8(msg, topic))
+                self._last_label = time.monotonic()
+        return take
+
+    # --- rounds -------------------------------------------------------------------------------------
+
+    def _round_dir(self, index: int) -> Path:
+        return self.state_dir / f"round_{index:03d}"
+
+    @staticmethod
+    def _finished(round_dir: Path) -> bool:
+        return (round_dir / "done.json").exists() or (round_dir / "failed.json").exists()
+
+    def _labels(self, rnd: Round) -> FrameStore:
+        return FrameStore(self._round_dir(rnd.index) / "labels")
+
+    def _status(self, rnd: Round, state: str, **extra) -> None:
+        self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
+
+    def _republish_last_model(self) -> None:
+        """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
+        done = sorted(self.state_dir.glob("round_*/done.json"))
+        if done:
+            info = json.loads(done[-1].read_text())
+            self._update_pub.publish(rc.string(info["deployed"]))
+            self._status_pub.publish(rc.string(json.dumps({"round": info["round"], "state": "done"})))
+
+    def _resume_round(self) -> None:
+        """After a restart: carry on with the round that was being collected or trained."""
+        unfinished = [p for p in sorted(self.state_dir.glob("round_*/round.json")) if not self._finished(p.parent)]
+        if unfinished:
+            self.round = Round.from_json(unfinished[-1].read_text())
+            self._last_label = self._round_started = time.monotonic()
+            self.get_logger().info(f"resuming round {self.round.index}: {len(self.round.keyframes)} keyframes")
+            self._status(self.round, "collecting")
+
+    def _on_round(self, raw: bytes) -> None:
+        from uda_ros.eval.report import write_json
+
+        rnd = Round.from_json(rc.decode(raw, codec.STRING, TOPIC_ROUND).data)
+        if self._finished(self._round_dir(rnd.index)):
+            self._status(rnd, "done" if (self._round_dir(rnd.index) / "done.json").exists() else "failed")
+            return
+        with self._lock:
+            if self.round is not None and self.round.index == rnd.index:
+                return
+            write_json(self._round_dir(rnd.index) / "round.json", json.loads(rnd.to_json()))
+            self.round, self._last_label = rnd, time.monotonic()
+            self._round_started = self._last_label
+        self.get_logger().info(f"collecting round {rnd.index}: {len(rnd.keyframes)} keyframes")
+        self._status(rnd, "collecting")
+
+    def _round_loop(self) -> None:
+        while not self._stop.wait(1.0):
+            with self._lock:
+                rnd, now = self.round, time.monotonic()
+                idle, age = now - self._last_label, now - self._round_started
+            if rnd is None:
+                continue
+            complete = len(complete_keyframes(rnd, self.frames, self._labels(rnd), self.cfg.label_sets(rnd.final)))
+            # A keyframe whose colour or Y* never got here (dropped by a busy segmentation node, or sent while
+            # this node was down) will not come any more once the round is a few seconds old.
+            stored = set(self.frames.stamps("rgb", "pt"))
+            expected = len(rnd.keyframes) if age < self.frame_grace else sum(s in stored for s in rnd.keyframes)
+            if complete < expected and idle < self.label_timeout:
+                continue
+            if complete < len(rnd.keyframes):
+                self.get_logger().warning(
+                    f"round {rnd.index}: training on {complete} of {len(rnd.keyframes)} keyframes "
+                    f"({len(rnd.keyframes) - expected} without stored colour/Y*, {expected - complete} without labels "
+                    f"after {idle:.0f} s)")
+            self._train(rnd, complete)
+            with self._lock:
+                if self.round is rnd:
+                    self.round = None
+
+    def _train(self, rnd: Round, complete: int) -> None:
+        from uda_ros.eval.report import write_json
+
+        self._status(rnd, "training", keyframes=complete)
+        out = self._round_dir(rnd.index)
+        config = {"graph": True, "bag": self.sequence.source, "test_bag": None, "labels_topic": None,
+                  "model": str(self.model_path), "model_name": self.model_name}
+        try:
+            result = run_round(rnd, self.frames, self._labels(rnd), self.test, self.source_model, self.cfg, out,
+                               report_dir=self.run_dir if rnd.final else out, config=config,
+                               log=self.get_logger().info)
+        except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
+            detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
+            self.get_logger().error(f"round {rnd.index} failed: {detail}")
+            self._status(rnd, "failed", error=str(exc))
+            write_json(out / "failed.json", {"round": rnd.index, "error": str(exc)})
+            if rnd.final:  # scripts/run_graph.sh stops waiting for a report when it sees this
+                write_json(self.run_dir / "failed.json", {"round": rnd.index, "error": str(exc)})
+            return
+        deployed = str(result.checkpoints[self.cfg.strategy].resolve())
+        write_json(out / "done.json", {"round": rnd.index, "deployed": deployed,
+                                       "checkpoints": {s: str(p) for s, p in result.checkpoints.items()},
+                                       "report": str(result.report_path)})
+        self._update_pub.publish(rc.string(deployed))
+        self._status(rnd, "done", checkpoint=deployed, report=str(result.report_path))
+        summary = {k: result.report[k] for k in ("pseudo_labels", "adapted") if k in result.report}
+        self.get_logger().info(f"round {rnd.index} done: {deployed} published; {json.dumps(summary)}")
+
+    def _report(self) -> None:
+        with self._lock:
+            rnd = self.round
+        text = "no round" if rnd is None else f"round {rnd.index} of {len(rnd.keyframes)} keyframes in progress"
+        self.get_logger().info(f"keyframes stored {self.keyframe_sync.stats.matched}, test frames stored "
+                               f"{self.test_sync.stats.matched}; {text}")
+
+    def close(self) -> None:
+        self._stop.set()
+        self._worker.join(timeout=5.0)
+
+
+def main(args: list[str] | None = None) -> None:
+    rc.run(TrainerNode, args)
+
+
+if __name__ == "__main__":
+    main()

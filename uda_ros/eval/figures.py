@@ -46,10 +46,14 @@ def label_grid(rows: Sequence[Mapping[str, np.ndarray]], path: str | Path, *, ti
             if r == 0:
                 ax.set_title(name, fontsize=9)
     handles = [Patch(color=NYU40_PALETTE[i] / 255.0, label=NYU40_NAMES[i]) for i in sorted(seen)]
-    fig.legend(handles=handles, loc="lower center", ncol=min(8, max(1, len(handles))), fontsize=7, frameon=False)
+    # About two legend entries fit under each panel.
+    ncol = max(1, min(len(handles), 2 * len(columns)))
+    legend_rows = -(-len(handles) // ncol)
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(handles) // 8), 1, 0.97 if title else 1))
+    fig_h = fig.get_size_inches()[1]
+    fig.tight_layout(rect=(0, min(0.5, 0.2 * legend_rows / fig_h + 0.02), 1, 0.97 if title else 1))
     return _save(fig, path)
 
 

@@ -1,0 +1,256 @@
+"""Tests of the procedural ScanNet-like simulator (uda_ros.sim) and `uda-ros sim`."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from uda_ros.constants import NYU40_ID
+from uda_ros.errors import InputError
+from uda_ros.sim import seeds
+from uda_ros.sim.config import SimConfig
+from uda_ros.sim.generate import build_scene, iter_frames, true_poses, write_sim_bag
+from uda_ros.sim.layout import ROOM_TYPES, room_type_of
+from uda_ros.sim.sensor import depth_measurement
+
+SMALL = {"width": 160, "height": 120}
+HAVE_BAG_READER = importlib.util.find_spec("uda_ros.io.bag_reader") is not None
+
+
+def _digest(frames) -> str:
+    h = hashlib.sha256()
+    for f in frames:
+        for a in (f.rgb, f.depth, f.semantic_gt, f.instance_gt):
+            h.update(np.ascontiguousarray(a).tobytes())
+        h.update(b"none" if f.pose is None else f.pose.tobytes())
+        h.update(str(f.stamp_ns).encode())
+    return h.hexdigest()
+
+
+@pytest.fixture(scope="module")
+def target_frames():
+    return list(iter_frames(SimConfig(domain="target", seed=1, frames=6, **SMALL)))
+
+
+def _spread_views(cfg: SimConfig, every: int = 25):
+    """Renderer outputs at poses spread over a whole 300-frame walk (cheap: no sensor models)."""
+    scene = build_scene(cfg)
+    return scene, [scene.renderer.render(T) for T in true_poses(cfg)[::every]]
+
+
+def test_same_config_gives_identical_frames(target_frames):
+    again = list(iter_frames(SimConfig(domain="target", seed=1, frames=6, **SMALL)))
+    assert _digest(again) == _digest(target_frames)
+    other = list(iter_frames(SimConfig(domain="target", seed=2, frames=6, **SMALL)))
+    assert _digest(other) != _digest(target_frames)
+
+
+def test_frame_contents(target_frames):
+    cfg = SimConfig(domain="target", seed=1, frames=6, **SMALL)
+    stamps = [f.stamp_ns for f in target_frames]
+    assert np.all(np.diff(stamps) == 100_000_000)
+    for f in target_frames:
+        assert f.rgb.shape == (120, 160, 3) and f.rgb.dtype == np.uint8
+        assert f.depth.shape == (120, 160) and f.depth.dtype == np.float32
+        assert f.semantic_gt.dtype == np.uint8 and f.instance_gt.dtype == np.uint16
+        assert f.intrinsics == cfg.intrinsics
+        assert f.intrinsics.fx == pytest.approx(144.0) and f.intrinsics.cx == pytest.approx(79.5)
+        assert (f.semantic_gt > 0).all()  # closed rooms: every pixel sees something labelled
+        assert f.rgb.std() > 5  # not a blank image
+
+
+def test_default_intrinsics_are_scannet_like():
+    k = SimConfig().intrinsics
+    assert (k.width, k.height, k.fx, k.fy, k.cx, k.cy) == (320, 240, 288.0, 288.0, 159.5, 119.5)
+
+
+def test_room_types_cover_many_classes_and_one_class_per_instance():
+    seen: set[int] = set()
+    for seed in range(5):
+        cfg = SimConfig(domain="source", seed=seed, width=80, height=60)
+        scene, views = _spread_views(cfg)
+        assert scene.room.room_type == ROOM_TYPES[seed]
+        mesh = scene.mesh
+        # Instance -> exactly one class, in the mesh and in the rendered labels.
+        pairs = set(zip(mesh.part_instance.tolist(), mesh.part_class.tolist()))
+        assert len(pairs) == len(set(mesh.part_instance.tolist()))
+        walls = {i for i, c in pairs if c == NYU40_ID["wall"]}
+        assert len(walls) == 4  # every wall its own instance
+        for out in views:
+            inst, sem = out.instance.ravel(), out.semantic.ravel()
+            combos = np.unique(inst.astype(np.int64) * 256 + sem)
+            assert len(combos) == len(np.unique(inst))
+            seen |= set(np.unique(sem).tolist())
+    seen.discard(0)
+    assert len(seen) >= 15, sorted(seen)
+
+
+def test_room_type_follows_seed():
+    assert [room_type_of(s) for s in seeds.TARGET_EVAL_SEEDS] == list(ROOM_TYPES)
+    assert set(seeds.SOURCE_TRAIN_SEEDS).isdisjoint(seeds.TARGET_EVAL_SEEDS)
+    assert set(seeds.SOURCE_EVAL_SEEDS).isdisjoint(seeds.SOURCE_TRAIN_SEEDS)
+
+
+def test_depth_holes_on_windows_and_range(target_frames):
+    for f in target_frames:
+        assert np.all(f.depth[f.semantic_gt == NYU40_ID["window"]] == 0)
+        assert f.depth.max() <= 5.0
+        mm = f.depth * 1000
+        assert np.allclose(mm, np.round(mm), atol=2e-3)  # quantised to millimetres
+        assert 0.003 < np.mean(f.depth == 0) < 0.6  # dropouts, edges, windows, grazing
+
+
+def test_depth_noise_grows_with_distance_and_grazing_holes():
+    cfg = SimConfig()
+    rng = np.random.default_rng(0)
+    wall = np.full((200, 200), NYU40_ID["wall"], dtype=np.uint8)
+    facing = np.ones((200, 200), dtype=np.float32)
+    stds = []
+    for z in (1.0, 2.5, 4.0):
+        d = depth_measurement(np.full((200, 200), z, np.float32), facing, wall, cfg, rng)
+        stds.append(np.std(d[d > 0] - z))
+    assert stds[0] < stds[1] < stds[2]
+    expected = cfg.depth_noise_a_m + cfg.depth_noise_b * (4.0 - 0.4) ** 2
+    assert stds[2] == pytest.approx(expected, rel=0.15)
+    far = depth_measurement(np.full((50, 50), 5.5, np.float32), facing[:50, :50], wall[:50, :50], cfg, rng)
+    assert np.all(far == 0)
+    grazing = np.full((50, 50), np.cos(np.deg2rad(80)), np.float32)
+    assert np.all(depth_measurement(np.full((50, 50), 2.0, np.float32), grazing, wall[:50, :50], cfg, rng) == 0)
+    window = np.full((50, 50), NYU40_ID["window"], dtype=np.uint8)
+    assert np.all(depth_measurement(np.full((50, 50), 2.0, np.float32), facing[:50, :50], window, cfg, rng) == 0)
+
+
+def test_pose_dropout_fraction():
+    frames = list(iter_frames(SimConfig(domain="source", seed=0, frames=10, width=32, height=24, pose_dropout=0.3)))
+    assert sum(f.pose is None for f in frames) == 3
+
+
+def test_pose_noise_moves_published_poses_only():
+    base = SimConfig(domain="source", seed=0, frames=3, width=32, height=24)
+    clean = list(iter_frames(base))
+    noisy = list(iter_frames(SimConfig(domain="source", seed=0, frames=3, width=32, height=24,
+                                       pose_noise_m=0.05, pose_noise_deg=2.0)))
+    for a, b in zip(clean, noisy):
+        assert np.array_equal(a.semantic_gt, b.semantic_gt)  # rendered from the true pose
+        assert 0 < np.linalg.norm(a.pose[:3, 3] - b.pose[:3, 3]) < 0.5
+        R = b.pose[:3, :3]
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+
+
+def test_trajectory_is_a_plausible_handheld_scan():
+    for seed in (0, 3):
+        for sequence in (0, 1):
+            cfg = SimConfig(domain="target", seed=seed, sequence=sequence)
+            scene = build_scene(cfg)
+            poses = true_poses(cfg)
+            R, t = poses[:, :3, :3], poses[:, :3, 3]
+            assert np.allclose(np.einsum("nji,njk->nik", R, R), np.eye(3), atol=1e-6)
+            assert np.allclose(np.linalg.det(R), 1.0, atol=1e-6)
+            assert np.all((t[:, 2] >= 1.2) & (t[:, 2] <= 1.7))
+            room = scene.room
+            assert np.all((t[:, 0] > 0.2) & (t[:, 0] < room.width - 0.2) & (t[:, 1] > 0.2) & (t[:, 1] < room.depth - 0.2))
+            speed = np.linalg.norm(np.diff(t, axis=0), axis=1) / cfg.frame_period_s
+            assert 0.15 < speed.mean() < 0.5 and speed.max() < 1.0
+            forward = R[:, :, 2]
+            assert np.mean(forward[:, 2] < 0) > 0.9  # looking down at furniture, not at the ceiling
+            if sequence == 0:
+                first = t
+            else:
+                assert np.mean(np.linalg.norm(first - t, axis=1)) > 0.2  # another walk
+
+
+def test_reprojection_lands_on_consistent_labels(target_frames):
+    """Back-project frame i with its depth and pose into frame j: the labels must mostly agree."""
+    a, b = target_frames[0], target_frames[5]
+    K = a.intrinsics
+    v, u = np.nonzero(a.depth > 0)
+    z = a.depth[v, u]
+    pts_cam = np.stack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z], axis=1)
+    pts_world = pts_cam @ a.pose[:3, :3].T + a.pose[:3, 3]
+    T_cw = np.linalg.inv(b.pose)
+    pb = pts_world @ T_cw[:3, :3].T + T_cw[:3, 3]
+    front = pb[:, 2] > 0.1
+    ub = np.round(pb[front, 0] / pb[front, 2] * K.fx + K.cx).astype(int)
+    vb = np.round(pb[front, 1] / pb[front, 2] * K.fy + K.cy).astype(int)
+    inside = (ub >= 0) & (ub < K.width) & (vb >= 0) & (vb < K.height)
+    ub, vb, zb = ub[inside], vb[inside], pb[front][inside, 2]
+    db = b.depth[vb, ub]
+    visible = (db > 0) & (np.abs(db - zb) < 0.05 + 0.02 * zb)
+    assert visible.sum() > 0.2 * len(u)
+    labels_a = a.semantic_gt[v, u][front][inside][visible]
+    labels_b = b.semantic_gt[vb[visible], ub[visible]]
+    assert np.mean(labels_a == labels_b) > 0.9
+
+
+def test_domains_differ_in_appearance_but_not_in_layout():
+    src = build_scene(SimConfig(domain="source", seed=4))
+    tgt = build_scene(SimConfig(domain="target", seed=4))
+    count = lambda scene: Counter(o.cls for o in scene.room.objects if o.cls != NYU40_ID["books"])
+    cs, ct = count(src), count(tgt)
+    shared = sum((cs & ct).values())
+    assert shared / max(sum(cs.values()), sum(ct.values())) > 0.8
+    np.testing.assert_array_equal(true_poses(SimConfig(domain="source", seed=4)),
+                                  true_poses(SimConfig(domain="target", seed=4)))  # the same walk
+    a = next(iter_frames(SimConfig(domain="source", seed=4, frames=1, **SMALL)))
+    b = next(iter_frames(SimConfig(domain="target", seed=4, frames=1, **SMALL)))
+    assert np.mean(a.semantic_gt == b.semantic_gt) > 0.5  # the same walk sees the same room...
+    assert np.abs(a.rgb.astype(float) - b.rgb).mean() > 15  # ...in another style
+
+
+def _wall_like_fraction(scene) -> float:
+    """Fraction of cabinet parts whose albedo is within 20% of the wall paint's."""
+    mesh, mats = scene.mesh, scene.materials
+    wall = mats.color[:, mesh.part_material[mesh.part_class == NYU40_ID["wall"]][0]]
+    cab = mats.color[:, mesh.part_material[mesh.part_class == NYU40_ID["cabinet"]]]
+    return float(np.mean(np.linalg.norm(cab - wall[:, None], axis=0) < 0.2 * np.linalg.norm(wall)))
+
+
+def test_target_cabinets_look_like_walls():
+    """The built-in, view-persistent confusion of the target domain (docs/SIM.md)."""
+    for seed in (2, 4):
+        assert _wall_like_fraction(build_scene(SimConfig(domain="target", seed=seed))) > 0.2
+        assert _wall_like_fraction(build_scene(SimConfig(domain="source", seed=seed))) < 0.05
+
+
+def test_config_rejects_bad_input():
+    with pytest.raises(InputError):
+        SimConfig(domain="mars")
+    with pytest.raises(InputError):
+        SimConfig(pose_dropout=1.0)
+    with pytest.raises(InputError):
+        SimConfig(width=8)
+
+
+@pytest.mark.skipif(not HAVE_BAG_READER, reason="uda_ros.io.bag_reader is not available yet")
+def test_cli_writes_readable_deterministic_bags(tmp_path):
+    from uda_ros.cli.main import main
+    from uda_ros.io.bag_reader import BagReader
+
+    args = ["sim", "--domain", "target", "--seed", "2", "--frames", "4", "--sequences", "2", "--size", "64x48",
+            "--pose-dropout", "0.25", "--scannet-layout"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    for seq in ("seq0", "seq1"):
+        fa = list(BagReader(tmp_path / "a" / seq))
+        fb = list(BagReader(tmp_path / "b" / seq))
+        assert len(fa) == 4 and sum(f.pose is None for f in fa) == 1
+        assert _digest(fa) == _digest(fb)
+        assert fa[0].semantic_gt is not None and fa[0].instance_gt is not None
+        root = tmp_path / "a" / seq
+        for sub in ("color/0.jpg", "depth/0.png", "pose/0.txt", "label-filt/0.png", "intrinsic/intrinsic_depth.txt"):
+            assert (root / sub).is_file()
+        poses = [np.loadtxt(root / "pose" / f"{i}.txt") for i in range(4)]
+        assert sum(np.isinf(p).all() for p in poses) == 1
+    direct = list(iter_frames(SimConfig(domain="target", seed=2, frames=4, sequence=1, width=64, height=48,
+                                        pose_dropout=0.25)))
+    np.testing.assert_array_equal(direct[3].semantic_gt, list(BagReader(tmp_path / "a" / "seq1"))[3].semantic_gt)
+
+
+def test_single_sequence_writes_out_dir_itself(tmp_path):
+    pytest.importorskip("uda_ros.io.bag_writer")
+    paths = write_sim_bag(SimConfig(domain="source", seed=0, frames=2, width=32, height=24), tmp_path / "bag")
+    assert paths == [tmp_path / "bag"] and (tmp_path / "bag" / "metadata.yaml").is_file()

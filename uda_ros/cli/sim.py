@@ -1,0 +1,91 @@
+"""`uda-ros sim`: write a simulated ScanNet-like scan as a sensor bag (shared/CONTRACT.md section 3).
+
+    uda-ros sim --domain {source,target} --seed N [--frames N] [--sequences N] --out BAGDIR
+                [--pose-noise METRES DEGREES] [--pose-dropout F] [--scannet-layout] [--size WxH]
+
+With --sequences N > 1 the bags are BAGDIR/seq0 .. BAGDIR/seq{N-1} (other walks through the same
+room); otherwise BAGDIR is the bag. docs/SIM.md describes the scenes and the two domains.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from uda_ros.cli.scannet2bag import parse_size
+
+HELP = "write a simulated RGB-D scan of a procedural room (source or target style) as a sensor bag"
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--domain", required=True, choices=("source", "target"),
+                        help="visual style: source (pre-training) or target (adaptation)")
+    parser.add_argument("--seed", required=True, type=_seed, metavar="N",
+                        help="room seed; room type = seed %% 5 (bedroom, living room, kitchen, bathroom, office)")
+    parser.add_argument("--frames", type=_positive_int, default=300, metavar="N",
+                        help="frames per sequence, 0.1 s apart (default 300)")
+    parser.add_argument("--sequences", type=_positive_int, default=1, metavar="N",
+                        help="walks through the same room; > 1 writes BAGDIR/seq0 .. seq{N-1} (default 1)")
+    parser.add_argument("--out", required=True, metavar="BAGDIR", help="rosbag2 directory to write (replaced if present)")
+    parser.add_argument("--pose-noise", type=_non_negative, nargs=2, default=(0.0, 0.0), metavar=("METRES", "DEGREES"),
+                        help="std of per-frame Gaussian noise on the published poses (default 0 0)")
+    parser.add_argument("--pose-dropout", type=_fraction, default=0.0, metavar="F",
+                        help="fraction of frames published without a pose (default 0)")
+    parser.add_argument("--scannet-layout", action="store_true",
+                        help="also write the frames in ScanNet's exported layout (color/ depth/ pose/ intrinsic/ "
+                        "label-filt/) inside each bag directory")
+    parser.add_argument("--size", type=parse_size, default=(320, 240), metavar="WxH",
+                        help="image size (default 320x240; intrinsics scale with it)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uda_ros.sim.config import SimConfig
+    from uda_ros.sim.generate import write_sim_bag
+
+    cfg = SimConfig(
+        domain=args.domain, seed=args.seed, frames=args.frames, width=args.size[0], height=args.size[1],
+        pose_noise_m=args.pose_noise[0], pose_noise_deg=args.pose_noise[1], pose_dropout=args.pose_dropout,
+    )
+    paths = write_sim_bag(cfg, args.out, sequences=args.sequences, scannet_layout=args.scannet_layout, progress=True)
+    for path in paths:
+        print(f"{path}: {cfg.frames} frames, {cfg.width}x{cfg.height}, {cfg.domain} seed {cfg.seed}")
+    return 0

@@ -1,0 +1,204 @@
+"""Simulated scans: frames of one configuration, and bags (plus optional ScanNet export) on disk."""
+
+from __future__ import annotations
+
+import collections
+import os
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from uda_ros.errors import InputError
+from uda_ros.frames import Frame
+from uda_ros.io.atomic import atomic_path
+from uda_ros.sim import seeds
+from uda_ros.sim.appearance import STYLES, DomainStyle, MaterialSampler, MaterialTable
+from uda_ros.sim.config import SimConfig
+from uda_ros.sim.layout import Room, build_room, room_type_of
+from uda_ros.sim.primitives import SceneMesh, merge
+from uda_ros.sim.render import Clearance, Lights, Renderer
+from uda_ros.sim.sensor import depth_measurement, rgb_measurement, scan_camera
+from uda_ros.sim.trajectory import camera_path, published_poses
+
+_WORKERS = 2
+
+
+@dataclass
+class SimScene:
+    """One furnished, lit room in one domain, ready to render at one image size."""
+
+    cfg: SimConfig
+    style: DomainStyle
+    room: Room
+    mesh: SceneMesh
+    materials: MaterialTable
+    renderer: Renderer
+
+
+def build_scene(cfg: SimConfig) -> SimScene:
+    """The room of (cfg.seed, cfg.domain): layout from the seed, proportions and looks from the domain."""
+    style = STYLES[cfg.domain]
+    room = build_room(cfg.seed, room_type_of(cfg.seed), style.proportions)
+
+    light_rng = seeds.stream_rng(cfg.seed, cfg.domain_index, seeds.STREAM_LIGHTING)
+    lo, hi = style.lighting.n_lights
+    n_lit = int(min(len(room.lights), light_rng.integers(lo, hi + 1)))
+    lit = np.sort(light_rng.permutation(len(room.lights))[:n_lit])
+    unlit_fixtures = {room.fixture_index[k] for k in range(len(room.lights)) if k not in set(lit.tolist())}
+
+    sampler = MaterialSampler(style, room.room_type, seeds.stream_rng(cfg.seed, cfg.domain_index,
+                                                                      seeds.STREAM_APPEARANCE))
+    part_materials: list[list[int]] = []
+    for k, obj in enumerate(room.objects):
+        by_role: dict[str, int] = {}
+        mats = []
+        for part in obj.parts:
+            role = "fixture" if k in unlit_fixtures and part.role == "diffuser" else part.role
+            if role not in by_role:
+                by_role[role] = sampler.wall_paint() if role == "paint" else sampler.sample(obj.cls, role)
+            mats.append(by_role[role])
+        part_materials.append(mats)
+    n_parts = sum(len(o.parts) for o in room.objects)
+    tex_seeds = sampler.rng.integers(0, 2**20, n_parts)
+    mesh = merge(room.objects, part_materials, tex_seeds)
+    materials = sampler.table()
+
+    ls = style.lighting
+    intensity = light_rng.uniform(*ls.intensity, n_lit)
+    tint = np.asarray(ls.rgb) * (1.0 + light_rng.normal(0.0, 0.03, (n_lit, 3)))
+    ref = float(np.mean(intensity)) / (4.0 + 0.3)  # irradiance of one light at 2 m
+    lights = Lights(
+        position=room.lights[lit].astype(np.float32),
+        rgb=(tint * intensity[:, None]).astype(np.float32),
+        ambient=(np.asarray(ls.rgb) * light_rng.uniform(*ls.ambient) * ref * max(1, n_lit)).astype(np.float32),
+        emissive_level=ref,
+    )
+    renderer = Renderer(mesh, materials, lights, cfg.intrinsics, (room.width, room.depth, room.height),
+                        shadows=cfg.shadows)
+    return SimScene(cfg, style, room, mesh, materials, renderer)
+
+
+def true_poses(cfg: SimConfig) -> np.ndarray:
+    """The camera poses (frames, 4, 4) of a scan, before any published-pose corruption.
+
+    The walk is planned in the seed's room at reference proportions (not the domain's), so both
+    domains walk the same path and a frame index shows (nearly) the same view in both styles."""
+    room = build_room(cfg.seed, room_type_of(cfg.seed), {})
+    n_parts = sum(len(o.parts) for o in room.objects)
+    geometry = merge(room.objects, [[0] * len(o.parts) for o in room.objects], np.zeros(n_parts))  # no materials
+    walk_rng = seeds.stream_rng(cfg.seed, cfg.sequence, seeds.STREAM_TRAJECTORY)
+    return camera_path(room, cfg, walk_rng, Clearance(geometry))
+
+
+def _frames(cfg: SimConfig, scene: SimScene) -> Iterator[Frame]:
+    keys = (cfg.seed, cfg.domain_index, cfg.sequence)
+    poses = true_poses(cfg)
+    published = published_poses(poses, cfg, seeds.stream_rng(*keys, seeds.STREAM_POSE_CORRUPTION))
+    cam_style = scene.style.camera
+    cam = scan_camera(cam_style, cfg.frames, cfg.frame_period_s, seeds.stream_rng(*keys, seeds.STREAM_SENSOR))
+    period_ns = round(cfg.frame_period_s * 1e9)
+
+    def make(i: int) -> Frame:
+        out = scene.renderer.render(poses[i])
+        rng = seeds.stream_rng(*keys, seeds.STREAM_SENSOR, i + 1)  # per frame: order-independent
+        return Frame(
+            stamp_ns=cfg.start_stamp_ns + i * period_ns,
+            rgb=rgb_measurement(out.radiance, cam_style, cam, i, rng),
+            depth=depth_measurement(out.depth, out.cos_incidence, out.semantic, cfg, rng),
+            intrinsics=cfg.intrinsics,
+            pose=published[i],
+            semantic_gt=out.semantic,
+            instance_gt=out.instance,
+        )
+
+    # Two frames in flight: numpy and Embree release the GIL, so the two cores overlap the numpy
+    # shading of one frame with the casts of the next. Frames stay in order and deterministic.
+    with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
+        pending: collections.deque = collections.deque()
+        for i in range(cfg.frames):
+            pending.append(pool.submit(make, i))
+            if len(pending) > _WORKERS:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+
+def iter_frames(cfg: SimConfig) -> Iterator[Frame]:
+    """The frames of one scan, in stamp order. Deterministic: the same cfg gives identical arrays."""
+    return _frames(cfg, build_scene(cfg))
+
+
+def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int = 1, scannet_layout: bool = False,
+                  progress: bool = False) -> list[Path]:
+    """Write one bag per sequence and return their paths.
+
+    sequences == 1: the bag is out_dir itself (trajectory cfg.sequence). sequences > 1: bags
+    out_dir/seq0 .. out_dir/seq{N-1} (trajectories 0 .. N-1 of the same room). With scannet_layout,
+    every bag directory also holds the frames in ScanNet's exported layout (see write_scannet_frame).
+    """
+    from uda_ros.io.bag_writer import BagWriter
+
+    if sequences < 1:
+        raise InputError(f"sequences must be >= 1, got {sequences}")
+    out_dir = Path(out_dir)
+    if sequences == 1:
+        jobs = [(cfg, out_dir)]
+    else:
+        jobs = [(replace(cfg, sequence=k), out_dir / f"seq{k}") for k in range(sequences)]
+    scene = build_scene(cfg)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.frames * len(jobs), unit="frame", desc=f"sim {cfg.domain} seed {cfg.seed}")
+    written = []
+    try:
+        for job_cfg, path in jobs:
+            with atomic_path(path) as tmp:
+                export = tmp.parent / "scannet"
+                with BagWriter(tmp) as writer:
+                    for i, frame in enumerate(_frames(job_cfg, scene)):
+                        writer.write_frame(frame)
+                        if scannet_layout:
+                            write_scannet_frame(export, i, frame)
+                        if bar is not None:
+                            bar.update(1)
+                if scannet_layout:
+                    for sub in sorted(export.iterdir()):
+                        os.replace(sub, tmp / sub.name)
+            written.append(path)
+    finally:
+        if bar is not None:
+            bar.close()
+    return written
+
+
+def write_scannet_frame(root: Path, index: int, frame: Frame) -> None:
+    """One frame in ScanNet's exported layout (SensReader + 2d-label-filt):
+
+    color/{i}.jpg, depth/{i}.png (uint16 mm), pose/{i}.txt (4x4 camera-to-world, all -inf when the
+    frame has no pose, as ScanNet marks lost tracking), intrinsic/intrinsic_{color,depth}.txt and
+    extrinsic_{color,depth}.txt (4x4), label-filt/{i}.png and instance-filt/{i}.png (uint16).
+    Unlike ScanNet's raw label ids, label-filt holds NYU40 ids directly (no label map needed).
+    """
+    import cv2
+
+    if index == 0:
+        for sub in ("color", "depth", "pose", "intrinsic", "label-filt", "instance-filt"):
+            (root / sub).mkdir(parents=True, exist_ok=True)
+        K = np.eye(4)
+        K[:3, :3] = frame.intrinsics.K
+        for name in ("intrinsic_color", "intrinsic_depth"):
+            np.savetxt(root / "intrinsic" / f"{name}.txt", K, fmt="%.6f")
+        for name in ("extrinsic_color", "extrinsic_depth"):
+            np.savetxt(root / "intrinsic" / f"{name}.txt", np.eye(4), fmt="%.6f")
+    cv2.imwrite(str(root / "color" / f"{index}.jpg"), frame.rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    depth_mm = np.round(frame.depth * 1000.0).astype(np.uint16)
+    cv2.imwrite(str(root / "depth" / f"{index}.png"), depth_mm)
+    pose = frame.pose if frame.pose is not None else np.full((4, 4), -np.inf)
+    np.savetxt(root / "pose" / f"{index}.txt", pose, fmt="%.8f")
+    cv2.imwrite(str(root / "label-filt" / f"{index}.png"), frame.semantic_gt.astype(np.uint16))
+    cv2.imwrite(str(root / "instance-filt" / f"{index}.png"), frame.instance_gt)

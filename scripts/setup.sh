@@ -25,10 +25,12 @@ find_python() {
 
 # open3d's wheel links libusb-1.0 and libGL at import time.
 ensure_debian_libs() {
-  local missing=()
-  ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || missing+=(libusb-1.0-0)
-  ldconfig -p 2>/dev/null | grep -q 'libGL.so.1' || missing+=(libgl1)
-  ldconfig -p 2>/dev/null | grep -q 'libgomp.so.1' || missing+=(libgomp1)
+  local missing=() libs
+  # Read the cache once: `ldconfig -p | grep -q` fails under pipefail when grep exits early (SIGPIPE).
+  libs="$(ldconfig -p 2>/dev/null || true)"
+  [[ "$libs" == *libusb-1.0.so.0* ]] || missing+=(libusb-1.0-0)
+  [[ "$libs" == *libGL.so.1* ]] || missing+=(libgl1)
+  [[ "$libs" == *libgomp.so.1* ]] || missing+=(libgomp1)
   [ ${#missing[@]} -eq 0 ] && return 0
   if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
     log "installing Debian libraries for open3d: ${missing[*]}"

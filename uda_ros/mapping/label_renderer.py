@@ -1,0 +1,133 @@
+"""Y^MC: the class of the map surface a camera sees, at full resolution, by ray casting the TSDF.
+
+For each pixel, Open3D's VoxelBlockGrid.ray_cast marches the ray (pixel (u, v) -> direction
+((u - cx)/fx, (v - cy)/fy, 1), the project's convention) to the first zero crossing of the TSDF
+among voxels with weight >= MapConfig.min_weight, and reports the 8 voxels around the hit with
+their trilinear interpolation weights. The pixel's label is a trilinear-weighted vote of those
+voxels' labels (each voxel's argmax class; voxels without evidence do not vote): the class
+with the largest summed weight wins. No hit, or no voted voxel with evidence -> 0.
+
+Only the allocated blocks in the view frustum are passed to the ray cast (they seed Open3D's
+coarse depth-range map), after SemanticTSDF.ensure_range_fragments has sized Open3D's buffer for
+them (an Open3D 0.20 bug otherwise corrupts memory; see docs/MAPPING.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import open3d.core as o3c
+
+from uda_ros.frames import CameraIntrinsics
+from uda_ros.mapping.semantic_tsdf import SemanticTSDF, rigid_inverse, valid_pose
+
+
+@dataclass
+class RenderResult:
+    """labels (H, W) uint8 NYU40 ids (0 = no hit or no evidence); depth (H, W) float32 metres (0 = no hit)."""
+
+    labels: np.ndarray
+    depth: np.ndarray
+
+    @classmethod
+    def empty(cls, intrinsics: CameraIntrinsics) -> RenderResult:
+        shape = (intrinsics.height, intrinsics.width)
+        return cls(np.zeros(shape, np.uint8), np.zeros(shape, np.float32))
+
+
+def trilinear_vote(labels: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(..., 8) neighbour labels (0 = no evidence) and weights -> (...) label with the largest summed weight."""
+    lab = np.ascontiguousarray(labels.reshape(-1, 8).T)
+    return vote_neighbour_major(lab, weights.reshape(-1, 8).T).reshape(labels.shape[:-1])
+
+
+def vote_neighbour_major(lab: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """trilinear_vote on (8, N) arrays (lab: C-contiguous, modified). Ties go to the smaller label id.
+
+    Neighbour-major layout: numpy reduces across 8 contiguous rows far faster than along a
+    trailing axis of length 8. Pixels whose voting neighbours share one label (most) take it
+    directly; two labels are compared directly; only pixels with three or more labels need a
+    per-class histogram.
+    """
+    lab *= np.ascontiguousarray(weights > 0)  # multiplying by a mask is ~10x faster than masked assignment
+    hi = lab.max(0)
+    lo = np.where(lab > 0, lab, np.uint8(255)).min(0)
+    out = hi  # one label among the voting neighbours (or none): that label (or 0)
+    mixed = np.flatnonzero((hi != lo) & (hi > 0))
+    if mixed.size == 0:
+        return out
+    lm, h, l = lab[:, mixed], hi[mixed], lo[mixed]
+    wm = weights[:, mixed].astype(np.float32) * (lm > 0)
+    out[mixed] = np.where((wm * (lm == l)).sum(0) >= (wm * (lm == h)).sum(0), l, h)
+    many = np.flatnonzero(((lm != h) & (lm != l) & (lm > 0)).any(0))
+    if many.size:
+        n_bins = int(h[many].max()) + 1
+        bins = np.arange(many.size)[None, :] * n_bins + lm[:, many]
+        score = np.bincount(bins.ravel(), weights=wm[:, many].ravel(), minlength=many.size * n_bins)
+        score = score.reshape(many.size, n_bins)
+        score[:, 0] = -1.0  # label 0 collects the non-voters
+        out[mixed[many]] = score.argmax(1)
+    return out
+
+
+class LabelRenderer:
+    """Renders Y^MC (labels + depth) from a SemanticTSDF at any pose; reads the map live (no copy)."""
+
+    RANGE_MAP_DOWN_FACTOR = 8  # Open3D's coarse depth-range map; 8 measured fastest at 320x240
+    _FRAGMENT_SIZE = 16  # Open3D EstimateRange cuts a block's rectangle on the range map into 16x16 tiles
+
+    def __init__(self, tsdf: SemanticTSDF) -> None:
+        self.tsdf = tsdf
+
+    def _frustum_blocks(self, intrinsics: CameraIntrinsics, extrinsic: np.ndarray) -> np.ndarray:
+        """Allocated blocks whose bounding sphere meets the view frustum (near 0, far depth_max)."""
+        cfg = self.tsdf.cfg
+        block_size = cfg.voxel_size * cfg.block_resolution
+        keys = self.tsdf.active_block_coords().numpy()
+        centre = (keys.astype(np.float64) + 0.5) * block_size @ extrinsic[:3, :3].T + extrinsic[:3, 3]
+        radius = block_size * math.sqrt(3) / 2
+        k = intrinsics
+        # Inward normals of the four side planes through the optical centre and the image border pixels.
+        normals = np.array(
+            [[1.0, 0.0, k.cx / k.fx], [-1.0, 0.0, (k.width - 1 - k.cx) / k.fx], [0.0, 1.0, k.cy / k.fy], [0.0, -1.0, (k.height - 1 - k.cy) / k.fy]]
+        )
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        inside = (centre[:, 2] > -radius) & (centre[:, 2] < cfg.depth_max + radius) & np.all(centre @ normals.T > -radius, axis=1)
+        return np.ascontiguousarray(keys[inside])
+
+    def render(self, intrinsics: CameraIntrinsics, pose: np.ndarray | None) -> RenderResult:
+        """Y^MC at T_world_camera pose; an invalid pose or an empty map renders all zeros."""
+        if not valid_pose(pose) or self.tsdf.num_blocks == 0:
+            return RenderResult.empty(intrinsics)
+        cfg = self.tsdf.cfg
+        extrinsic = rigid_inverse(np.asarray(pose, dtype=np.float64))
+        blocks = self._frustum_blocks(intrinsics, extrinsic)
+        if len(blocks) == 0:
+            return RenderResult.empty(intrinsics)
+        down, frag = self.RANGE_MAP_DOWN_FACTOR, self._FRAGMENT_SIZE
+        # Upper bound of Open3D's range-map fragments: every block covering the whole range map.
+        per_block = -(-(intrinsics.width // down) // frag) * -(-(intrinsics.height // down) // frag)
+        self.tsdf.ensure_range_fragments(len(blocks) * per_block + 1)
+        out = self.tsdf.vbg.ray_cast(
+            o3c.Tensor(blocks),
+            o3c.Tensor(intrinsics.K),
+            o3c.Tensor(extrinsic),
+            intrinsics.width,
+            intrinsics.height,
+            ["depth", "index", "interp_ratio"],
+            1.0,
+            cfg.depth_min,
+            cfg.depth_max,
+            cfg.min_weight,
+            cfg.truncation_voxels,
+            down,
+        )
+        depth = out["depth"].numpy()[..., 0]
+        # index/interp_ratio are 0 where Open3D found no neighbour, so such entries get no weight.
+        neighbours = np.ascontiguousarray(self.tsdf.voxel_labels()[out["index"].numpy()].reshape(-1, 8).T)
+        labels = vote_neighbour_major(neighbours, out["interp_ratio"].numpy().reshape(-1, 8).T)
+        labels = labels.reshape(intrinsics.height, intrinsics.width)
+        labels[depth <= 0] = 0
+        return RenderResult(labels, np.ascontiguousarray(depth))

@@ -37,35 +37,13 @@ class ReferenceRenderer:
         tsdf = self.tsdf
         self._built_for = (tsdf.frames_integrated, tsdf.grid_generation)
         self._scene, self._triangle_labels = None, None
-        if tsdf.num_blocks == 0:
-            return
-        # extract_triangle_mesh keeps voxels with weight > threshold; weights count observations,
-        # so this keeps weight >= min_weight like the volumetric ray cast.
-        mesh = tsdf.vbg.extract_triangle_mesh(weight_threshold=tsdf.cfg.min_weight - 0.5)
-        vertices = mesh.vertex.positions.numpy()
-        triangles = mesh.triangle.indices.numpy()
+        vertices, triangles, vertex_labels = tsdf.labeled_mesh()
         if len(triangles) == 0:
             return
-        vertex_labels = self._nearest_voxel_labels(vertices)
         self._triangle_labels = vertex_labels[triangles]
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3c.Tensor(vertices.astype(np.float32)), o3c.Tensor(triangles.astype(np.uint32)))
         self._scene = scene
-
-    def _nearest_voxel_labels(self, points: np.ndarray) -> np.ndarray:
-        """Argmax class (1..C, 0 = no evidence or no voxel) of the voxel nearest to each point."""
-        cfg = self.tsdf.cfg
-        res = cfg.block_resolution
-        voxel = np.round(points / cfg.voxel_size).astype(np.int64)
-        block = np.floor_divide(voxel, res)
-        local = voxel - block * res
-        buf, found = self.tsdf.vbg.hashmap().find(o3c.Tensor(block.astype(np.int32)))
-        buf, found = buf.numpy().astype(np.int64), found.numpy()
-        flat = buf * res**3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0]
-        labels = np.zeros(len(points), np.uint8)
-        ev = self.tsdf.evidence()[flat[found]].astype(np.float32)
-        labels[found] = np.where(ev.max(1) > 0, ev.argmax(1) + 1, 0)
-        return labels
 
     def render(self, intrinsics: CameraIntrinsics, pose: np.ndarray | None) -> RenderResult:
         if (self.tsdf.frames_integrated, self.tsdf.grid_generation) != self._built_for:

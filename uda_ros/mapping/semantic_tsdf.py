@@ -341,6 +341,36 @@ class SemanticTSDF:
 
     # ------------------------------------------------------------------ snapshots
 
+    def labeled_mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(vertices (V, 3) float32, triangles (T, 3) int64, vertex labels (V,) uint8) of the map surface.
+
+        Marching cubes over voxels observed at least min_weight times; each vertex takes the argmax
+        label of the voxel nearest to it (0 = no evidence). Empty arrays for an empty map.
+        """
+        empty = np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64), np.zeros(0, np.uint8)
+        if self.num_blocks == 0:
+            return empty
+        try:
+            # extract_triangle_mesh keeps weight > threshold; weights count observations, so this keeps
+            # weight >= min_weight like the volumetric ray cast.
+            mesh = self._vbg.extract_triangle_mesh(weight_threshold=self.cfg.min_weight - 0.5)
+        except RuntimeError:  # Open3D raises instead of returning an empty mesh
+            return empty
+        vertices = mesh.vertex.positions.numpy().astype(np.float32)
+        triangles = mesh.triangle.indices.numpy().astype(np.int64)
+        if len(triangles) == 0:
+            return empty
+        res = self.cfg.block_resolution
+        voxel = np.round(vertices / self.cfg.voxel_size).astype(np.int64)
+        block = np.floor_divide(voxel, res)
+        local = voxel - block * res
+        buf, found = self._vbg.hashmap().find(o3c.Tensor(block.astype(np.int32)))
+        buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
+        flat = buf * res**3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0]
+        labels = np.zeros(len(vertices), np.uint8)
+        labels[found] = self.voxel_labels()[flat[found]]
+        return vertices, triangles, labels
+
     def save(self, path: str | Path) -> Path:
         """Write the allocated blocks and the config to one .npz file, atomically."""
         hm = self._vbg.hashmap()

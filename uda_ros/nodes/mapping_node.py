@@ -146,7 +146,7 @@ class MappingNode(Node):
         if self.tsdf.frames_integrated == self._mesh_integrated or self._mesh.get_subscription_count() == 0:
             return
         self._mesh_integrated = self.tsdf.frames_integrated
-        vertices, labels = rc.labeled_mesh(self.tsdf, self.mesh_max_triangles)
+        vertices, labels = rc.mesh_preview(self.tsdf, self.mesh_max_triangles)
         self._mesh.publish(rc.mesh_marker(vertices, labels, self.get_clock().now().nanoseconds, FRAME_ID_MAP))
 
     def _report(self) -> None:

@@ -76,35 +76,11 @@ def string(text: str) -> bytes:
     return encode(codec.encode_string(text))
 
 
-def labeled_mesh(tsdf, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle soup (3T, 3) of the map surface and each vertex's NYU40 id, at most max_triangles triangles.
-
-    The id is the cached argmax label of the voxel nearest the vertex (0 = no evidence). This map
-    query is the mesh's only semantic step; it would sit better in uda_ros.mapping beside the
-    renderer, which exposes no mesh yet.
-    """
-    import open3d.core as o3c
-
-    empty = np.zeros((0, 3), np.float32), np.zeros(0, np.uint8)
-    if tsdf.num_blocks == 0:
-        return empty
-    try:
-        # Weights count observations; Open3D keeps weight > threshold, the renderer weight >= min_weight.
-        mesh = tsdf.vbg.extract_triangle_mesh(tsdf.cfg.min_weight - 0.5)
-    except RuntimeError:  # Open3D raises instead of returning an empty mesh
-        return empty
-    vertices = mesh.vertex.positions.numpy()
-    triangles = mesh.triangle.indices.numpy()
+def mesh_preview(tsdf, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle soup (3T, 3) of the labelled map surface and each vertex's NYU40 id, at most max_triangles."""
+    vertices, triangles, labels = tsdf.labeled_mesh()
     if len(triangles) > max_triangles:  # an evenly thinned preview; the map itself is untouched
         triangles = triangles[:: -(-len(triangles) // max_triangles)]
-    res = tsdf.cfg.block_resolution
-    voxel = np.floor(vertices / tsdf.cfg.voxel_size + 0.5).astype(np.int64)
-    block = np.floor_divide(voxel, res)
-    local = voxel - block * res
-    buf, found = tsdf.vbg.hashmap().find(o3c.Tensor(block.astype(np.int32)))
-    buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
-    index = buf * res**3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0]
-    labels = np.where(found, tsdf.voxel_labels()[np.where(found, index, 0)], 0).astype(np.uint8)
     soup = triangles.reshape(-1)
     return vertices[soup], labels[soup]
 

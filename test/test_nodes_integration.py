@@ -154,6 +154,60 @@ def test_player_segmentation_recorder_give_the_offline_prediction_of_every_frame
     assert not list(tmp_path.glob(".recorded.*.partial")), "the recorder left its temporary directory"
 
 
+@pytest.mark.ros
+def test_predictions_after_a_model_update_come_from_the_new_weights(tmp_path, sim_bag, random_model, monkeypatch):
+    import rclpy
+    import torch
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from uda_ros.io.bag_reader import BagReader
+    from uda_ros.models.checkpoint import save_checkpoint
+    from uda_ros.models.predictor import Predictor
+    from uda_ros.models.registry import DEFAULT_MODEL, build_model
+
+    torch.manual_seed(1)
+    new_model = tmp_path / "new.pt"
+    save_checkpoint(build_model(DEFAULT_MODEL, pretrained_backbone=False), new_model, model_name=DEFAULT_MODEL, meta={})
+    out = tmp_path / "recorded"
+    g = Graph(tmp_path)
+    for key, value in ROS_ENV.items():
+        monkeypatch.setenv(key, value)
+    rclpy.init(domain_id=int(g.env["ROS_DOMAIN_ID"]))
+    node = rclpy.create_node("test_model_update")
+    try:
+        g.start("segmentation_node", f"model:={random_model}")
+        # Model updates are latched (transient local), as the trainer publishes them.
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        publisher = node.create_publisher(String, "/uda/model/update", latched)
+        deadline = time.monotonic() + 60
+        # Re-sent until the node reports the swap: discovery of the subscriber takes a moment.
+        while "swapped in" not in g.log("segmentation_node"):
+            assert time.monotonic() < deadline, g.log("segmentation_node")[-2000:]
+            publisher.publish(String(data=str(new_model)))
+            time.sleep(1.0)
+        g.start("bag_recorder_node", f"output:={out}", "topics:=[/uda/labels/prediction]")
+        g.start("bag_player_node", f"bag:={sim_bag}", f"run_dir:={tmp_path / 'run'}",
+                "wait_for_nodes:=[segmentation_node,bag_recorder_node]", "wait_for_posed:=[]", "adapt_at_end:=false")
+        g.wait_log("bag_player_node", "end of bag", timeout=75)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        codes = g.stop()
+    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-2000:] for n in codes}
+
+    frames = list(BagReader(sim_bag))
+    predictions = recorded(out)["/uda/labels/prediction"]
+    assert len(predictions) == len(frames)
+    old, new = Predictor.from_checkpoint(random_model), Predictor.from_checkpoint(new_model)
+    differ = 0
+    for frame, msg in zip(frames, predictions, strict=True):
+        got = codec.decode_mono8(msg, "prediction")
+        np.testing.assert_array_equal(got, new.predict(frame.rgb))
+        differ += not np.array_equal(got, old.predict(frame.rgb))
+    assert differ == len(frames), "the two random models should disagree on every frame"
+
+
 # --- the whole graph ------------------------------------------------------------------------------
 
 

@@ -15,8 +15,9 @@ from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.models.checkpoint import load_checkpoint
 from uda_ros.models.registry import DEFAULT_MODEL, INPUT_MEAN, INPUT_STD, build_model
 from uda_ros.train import pretrain as pretrain_module
-from uda_ros.train.datasets import LabeledImages, concat_label_sets, labeled_arrays
-from uda_ros.train.trainer import TrainConfig, finetune_config, train
+from uda_ros.pipeline.stages import epochs_for, strategy_dataset
+from uda_ros.train.datasets import LabeledImages, labeled_arrays
+from uda_ros.train.trainer import TrainConfig, train
 from uda_ros.train.transforms import (
     ColorJitter,
     RandomCrop,
@@ -103,10 +104,11 @@ def test_labeled_images_validate_and_concat_label_sets():
     with pytest.raises(ValueError, match="labels 0"):
         LabeledImages(images, [lbl.astype(np.int32) for lbl in labels])
     other = [np.full_like(lbl, 9) for lbl in labels]
-    both = concat_label_sets(images, [labels, other])
+    both = strategy_dataset(images, {"ir_g": labels, "ir_i": other}, "ir_gi")
     assert len(both) == 6
-    assert torch.equal(both[4][0], both[1][0])  # the same image, once per label set
-    assert torch.all(both[4][1] == 9) and not torch.all(both[1][1] == 9)
+    both.transform = LabeledImages(images, labels).transform  # deterministic, to compare images
+    assert torch.equal(both[4][0], both[5][0])  # the same image, once per label set
+    assert torch.all(both[5][1] == 9) and not torch.all(both[4][1] == 9)
 
 
 def test_labeled_arrays_skip_frames_without_ground_truth_and_resize():
@@ -173,10 +175,10 @@ def test_batches_without_labelled_pixels_are_skipped():
 
 
 def test_paper_finetuning_settings():
-    cfg = finetune_config("ir_g")
+    cfg = TrainConfig()
     assert (cfg.lr, cfg.batch_size, cfg.epochs, cfg.schedule) == (1e-5, 4, 10, "constant")
-    assert finetune_config("ir_gi").epochs == 5
-    assert finetune_config("mc", epochs=2).epochs == 2
+    assert epochs_for("ir_gi", cfg.epochs) == 5
+    assert epochs_for("mc", 2) == 2
     with pytest.raises(InputError, match="schedule"):
         TrainConfig(schedule="cosine")
 

@@ -67,23 +67,30 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
     return {n: bind(fns[REFINED_SETS[n]]) for n in sets}
 
 
+def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
+                     size: tuple[int, int] | None = None):
+    """The training set of one strategy: each image once per label set it trains on, at `size`.
+
+    Interleaved so that IR_GI shows each image with both label sets within one epoch.
+    """
+    from uda_ros.train.datasets import LabeledImages, resize_pair
+    from uda_ros.train.transforms import train_transform
+
+    sets = TRAINING_LABELS[strategy]
+    pairs = [resize_pair(images[i], labels[s][i], size) for i in range(len(images)) for s in sets]
+    return LabeledImages([x for x, _ in pairs], [y for _, y in pairs], train_transform())
+
+
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
              cfg: FinetuneConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print):
     """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
 
     labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`.
     """
-    from uda_ros.train.datasets import LabeledImages, resize_pair
     from uda_ros.train.trainer import TrainConfig, train
-    from uda_ros.train.transforms import train_transform
 
-    sets = TRAINING_LABELS[strategy]
-    size = getattr(model, "input_size", None)  # fine-tune at the resolution the network was trained at
-    # Interleaved so that IR_GI shows each image with both label sets within one epoch.
-    pairs = [resize_pair(images[i], labels[s][i], size) for i in range(len(images)) for s in sets]
-    xs = [x for x, _ in pairs]
-    ys = [y for _, y in pairs]
-    dataset = LabeledImages(xs, ys, train_transform())
+    # Fine-tune at the resolution the network was trained at.
+    dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None))
     tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed)
     train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log)
     return model.eval()

@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import cv2
 import numpy as np
-from torch.utils.data import ConcatDataset, Dataset
+from torch.utils.data import Dataset
 
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
@@ -49,13 +49,6 @@ class LabeledImages(Dataset):
 
     def __getitem__(self, i: int):
         return self.transform(self.images[i], self.labels[i])
-
-
-def concat_label_sets(
-    images: Sequence[np.ndarray], label_sets: Sequence[Sequence[np.ndarray]], transform: Callable | None = None
-) -> ConcatDataset:
-    """Each image once per label set (e.g. IR_GI: the grid- and the informed-prompt labels of a frame)."""
-    return ConcatDataset([LabeledImages(images, labels, transform) for labels in label_sets])
 
 
 def resize_pair(rgb: np.ndarray, label: np.ndarray, size: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray]:

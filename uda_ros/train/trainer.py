@@ -1,7 +1,7 @@
 """The one training loop: source pre-training and the paper's target fine-tuning.
 
 Fine-tuning follows the paper: Adam, lr 1e-5, batch 4, 10 epochs, cross-entropy with label 0 ignored
-(5 epochs for IR_GI, whose data set holds every image twice, see finetune_config). Runs are
+(5 epochs for IR_GI, whose data set holds every image twice: uda_ros.pipeline.stages.epochs_for). Runs are
 reproducible: every epoch reseeds torch, numpy, random and the DataLoader's shuffling from
 (seed, epoch), so a run resumed from its checkpoint continues exactly as the uninterrupted run would.
 """
@@ -55,12 +55,6 @@ class TrainResult:
     start_epoch: int = 0  # > 0 when resumed from a checkpoint
     skipped_batches: int = 0  # batches without a labelled pixel (no gradient step)
     config: dict = field(default_factory=dict)
-
-
-def finetune_config(strategy: str, **overrides) -> TrainConfig:
-    """The paper's fine-tuning setting for a strategy: IR_GI sees each image twice, so half the epochs."""
-    epochs = 5 if strategy == "ir_gi" else 10
-    return TrainConfig(**{"epochs": epochs, **overrides})
 
 
 def _seed_all(seed: int, epoch: int) -> int:

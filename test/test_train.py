@@ -15,7 +15,7 @@ from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.models.checkpoint import load_checkpoint
 from uda_ros.models.registry import DEFAULT_MODEL, INPUT_MEAN, INPUT_STD, build_model
 from uda_ros.train import pretrain as pretrain_module
-from uda_ros.pipeline.stages import epochs_for, strategy_dataset
+from uda_ros.pipeline.stages import FinetuneConfig, epochs_for, strategy_dataset
 from uda_ros.train.datasets import LabeledImages, labeled_arrays
 from uda_ros.train.trainer import TrainConfig, train
 from uda_ros.train.transforms import (
@@ -174,11 +174,30 @@ def test_batches_without_labelled_pixels_are_skipped():
         train(_fresh_model(), LabeledImages(images[:1], labels[:1]), TrainConfig(epochs=1), progress=False)
 
 
+def _batchnorm_stats(model: torch.nn.Module) -> list[torch.Tensor]:
+    return [m.running_mean.clone() for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+
+
+@pytest.mark.parametrize("freeze", [True, False])
+def test_frozen_batchnorm_keeps_running_statistics_but_learns(freeze):
+    ds = LabeledImages(*_toy_set(4), transform=train_transform(jitter=None))
+    model = _fresh_model()
+    before_stats = _batchnorm_stats(model)
+    before_weights = [p.detach().clone() for p in model.parameters()]
+    cfg = TrainConfig(lr=1e-3, epochs=1, batch_size=2, freeze_batchnorm=freeze)
+    train(model, ds, cfg, progress=False, log=lambda s: None)
+    unchanged = [torch.equal(a, b) for a, b in zip(before_stats, _batchnorm_stats(model))]
+    assert all(unchanged) if freeze else not any(unchanged)
+    assert any(not torch.equal(a, b) for a, b in zip(before_weights, model.parameters()))
+    assert not model.training
+
+
 def test_paper_finetuning_settings():
     cfg = TrainConfig()
     assert (cfg.lr, cfg.batch_size, cfg.epochs, cfg.schedule) == (1e-5, 4, 10, "constant")
     assert epochs_for("ir_gi", cfg.epochs) == 5
     assert epochs_for("mc", 2) == 2
+    assert FinetuneConfig().freeze_batchnorm and not cfg.freeze_batchnorm  # fine-tuning only
     with pytest.raises(InputError, match="schedule"):
         TrainConfig(schedule="cosine")
 

@@ -41,6 +41,7 @@ class FinetuneConfig:
     batch_size: int = 4
     seed: int = 0
     device: str = "cpu"
+    freeze_batchnorm: bool = True  # see TrainConfig: batch 4 of one room's frames
 
 
 RefineFn = Callable[[Frame, np.ndarray], np.ndarray]
@@ -91,7 +92,8 @@ def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarr
 
     # Fine-tune at the resolution the network was trained at.
     dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None))
-    tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed)
+    tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed,
+                       freeze_batchnorm=cfg.freeze_batchnorm)
     train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log)
     return model.eval()
 

@@ -39,6 +39,10 @@ class TrainConfig:
     weight_decay: float = 0.0
     schedule: str = "constant"  # "poly": lr * (1 - step / steps) ** 0.9, DeepLab's pre-training schedule
     channels_last: bool = True  # faster convolutions on x86 CPUs and tensor cores
+    # Keep BatchNorm's running statistics (and batch-statistics normalisation) out of training. Four
+    # consecutive frames of one room are one view's statistics, not the domain's: with them updated,
+    # fine-tuning on room 102's Y^MC fell from 44.8 to 38.1 mIoU in 2 epochs; frozen, 44.1 (45.7 at 10).
+    freeze_batchnorm: bool = False
 
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
@@ -69,6 +73,14 @@ def _seed_worker(_: int) -> None:
     value = torch.initial_seed() % 2**32  # DataLoader derives a distinct torch seed per worker
     np.random.seed(value)
     random.seed(value)
+
+
+def _set_train_mode(model: nn.Module, freeze_batchnorm: bool) -> None:
+    model.train()
+    if freeze_batchnorm:
+        for module in model.modules():
+            if isinstance(module, nn.modules.batchnorm._BatchNorm):
+                module.eval()  # normalise with the stored statistics; scale and shift still learn
 
 
 def _resume(model, optimizer, path: Path, model_name: str, cfg: TrainConfig, log) -> tuple[int, list[float]]:
@@ -142,7 +154,7 @@ def train(
     images, skipped, train_s = 0, 0, 0.0
     for epoch in range(start_epoch, cfg.epochs):
         generator.manual_seed(_seed_all(cfg.seed, epoch))
-        model.train()
+        _set_train_mode(model, cfg.freeze_batchnorm)
         total, count = 0.0, 0
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch", disable=not progress, leave=False)
         t_epoch = time.perf_counter()

@@ -1,8 +1,10 @@
 import json
 
+import numpy as np
 import pytest
 
 from uda_ros.errors import InputError
+from uda_ros.eval.figure_rows import load_figure_rows, save_figure_rows
 from uda_ros.eval.report import render_markdown
 from uda_ros.eval.table import load_runs, markdown_table, write_table
 
@@ -50,3 +52,30 @@ def test_report_markdown_bolds_best():
     md = render_markdown({"pseudo_labels": {"pt": 40.0, "mc": 45.5}, "frames": {"adapt": 8, "test": 2, "integrated": 7},
                           "timing_s": {"total": 3.0}}, ["miou.png"])
     assert "| 40.0 | **45.5** |" in md and "8 adapt, 2 test, 7 integrated" in md and "![miou](miou.png)" in md
+
+
+def _rows(n: int, panels: list[str], value: int) -> list[dict[str, np.ndarray]]:
+    return [{p: np.full((6, 8, 3) if p == "rgb" else (6, 8), value + i, np.uint8) for p in panels} for i in range(n)]
+
+
+def test_figure_rows_round_trip_and_scene_grids(tmp_path):
+    a = _run(tmp_path, "scene_a", {"pt": 40.0, "mc": 50.0}, {"pt": 40.0, "mc": 45.0})
+    b = _run(tmp_path, "scene_b", {"pt": 30.0, "mc": 40.0}, {"pt": 30.0, "mc": 32.0})
+    save_figure_rows(a / "figure_rows.npz", {"pseudo_labels": _rows(2, ["rgb", "Y*", "Y^MC", "GT"], 3),
+                                             "adapted": _rows(1, ["rgb", "PT", "MC", "GT"], 5)})
+    save_figure_rows(b / "figure_rows.npz", {"pseudo_labels": _rows(3, ["rgb", "Y*", "Y^MC", "GT"], 7), "adapted": []})
+    back = load_figure_rows(a / "figure_rows.npz", "pseudo_labels")
+    assert [list(r) for r in back] == [["rgb", "Y*", "Y^MC", "GT"]] * 2  # panel order kept
+    assert int(back[1]["Y^MC"][0, 0]) == 4 and back[1]["rgb"].shape == (6, 8, 3)
+    assert load_figure_rows(b / "figure_rows.npz", "adapted") == []
+    assert load_figure_rows(tmp_path / "absent.npz", "adapted") == []
+
+    write_table(load_runs([a, b]), tmp_path / "table")
+    md = (tmp_path / "table" / "table.md").read_text()
+    # Both scenes have pseudo-label rows; only scene_a has adapted rows: each grid is made from what exists.
+    assert "scenes_pseudo_labels.png" in md and "scenes_adapted.png" in md
+    assert (tmp_path / "table" / "scenes_pseudo_labels.png").stat().st_size > 1000
+
+    (b / "figure_rows.npz").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="figure_rows"):
+        load_figure_rows(b / "figure_rows.npz", "pseudo_labels")

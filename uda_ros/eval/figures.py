@@ -11,11 +11,12 @@ from uda_ros.constants import NYU40_NAMES, NYU40_PALETTE, colorize
 from uda_ros.io.atomic import atomic_path
 
 
-def label_grid(rows: Sequence[Mapping[str, np.ndarray]], path: str | Path, *, title: str | None = None) -> Path:
+def label_grid(rows: Sequence[Mapping[str, np.ndarray]], path: str | Path, *, title: str | None = None,
+               row_titles: Sequence[str] | None = None) -> Path:
     """Write a grid with one row per frame and one column per entry (e.g. rgb | Y* | Y^MC | GT).
 
     Entries named "rgb" are shown as images, everything else as NYU40 labels; a legend lists the
-    classes that appear in any label panel.
+    classes that appear in any label panel. row_titles label the rows (e.g. the scene of each).
     """
     import matplotlib
 
@@ -45,6 +46,8 @@ def label_grid(rows: Sequence[Mapping[str, np.ndarray]], path: str | Path, *, ti
             ax.set_yticks([])
             if r == 0:
                 ax.set_title(name, fontsize=9)
+            if c == 0 and row_titles is not None:
+                ax.set_ylabel(row_titles[r], fontsize=8)
     handles = [Patch(color=NYU40_PALETTE[i] / 255.0, label=NYU40_NAMES[i]) for i in sorted(seen)]
     # About two legend entries fit under each panel.
     ncol = max(1, min(len(handles), 2 * len(columns)))

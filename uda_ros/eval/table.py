@@ -24,6 +24,7 @@ TITLES = {"pseudo_labels": "Pseudo-label quality (mIoU %, adapt frames)",
 class RunRow:
     name: str
     report: dict
+    path: Path | None = None  # the run directory, where its figure_rows.npz lies
 
 
 def load_runs(run_dirs: list[Path]) -> list[RunRow]:
@@ -38,7 +39,7 @@ def load_runs(run_dirs: list[Path]) -> list[RunRow]:
             raise InputError(f"{path}: not a valid report ({exc})") from None
         if not isinstance(report, dict) or not ({"pseudo_labels", "adapted"} & set(report)):
             raise InputError(f"{path}: holds neither pseudo_labels nor adapted results")
-        rows.append(RunRow(d.name if d.is_dir() else d.parent.name, report))
+        rows.append(RunRow(path.parent.name, report, path.parent))
     return rows
 
 
@@ -82,8 +83,27 @@ def markdown_table(rows: list[RunRow], section: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: Scene grids in the manner of the paper's Figure 1 (pseudo-labels) and Figure 4 (adapted models).
+SCENE_GRIDS = {"pseudo_labels": "Pseudo-labels per scene: rgb | Y* | Y^MC | Y^IR | GT",
+               "adapted": "Adapted models per scene (test frame): rgb | PT | MC | IR_G | IR_I | IR_GI | GT"}
+
+
+def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
+    """One row per run (its first figure row of `group`), the panels all runs share; None without data."""
+    from uda_ros.eval.figure_rows import load_figure_rows
+    from uda_ros.eval.figures import label_grid
+
+    picked = [(r.name, fr[0]) for r in rows if r.path is not None
+              and (fr := load_figure_rows(r.path / "figure_rows.npz", group))]
+    if not picked:
+        return None
+    panels = [p for p in picked[0][1] if all(p in row for _, row in picked)]
+    return label_grid([{p: row[p] for p in panels} for _, row in picked], path, title=SCENE_GRIDS[group],
+                      row_titles=[name for name, _ in picked])
+
+
 def write_table(rows: list[RunRow], out: Path | None) -> str:
-    """The Markdown tables; with `out`, also table.md and one grouped-bar plot per section there."""
+    """The Markdown tables; with `out`, also table.md, one grouped-bar plot per section and the scene grids."""
     from uda_ros.eval.figures import strategy_bars
     from uda_ros.eval.report import write_text
 
@@ -99,5 +119,8 @@ def write_table(rows: list[RunRow], out: Path | None) -> str:
                       for r, vals in zip(rows, values, strict=True)}
             groups["average"] = {s: float(v) for s, v in zip(strategies, np.nanmean(values, axis=0), strict=True)}
             pictures.append(strategy_bars(groups, out / f"{section}.png", title=TITLES[section]).name)
+        for group in SCENE_GRIDS:
+            if (grid := scene_grid(rows, group, out / f"scenes_{group}.png")) is not None:
+                pictures.append(grid.name)
         write_text(out / "table.md", text + "\n" + "\n".join(f"![{p}]({p})" for p in pictures) + "\n")
     return text

@@ -147,19 +147,27 @@ def write_run_report(out: Path, report: dict, *, images: list[np.ndarray], label
                      gts: list[np.ndarray | None], evaluation: Evaluation, figure_rows: int = 4) -> Path:
     """report.json, report.md and the figures beside them (shared/CONTRACT.md section 4); returns report.json.
 
+    The arrays behind the label grids go to figure_rows.npz, from which `uda-ros table` composes
+    one grid across scenes.
+
     `report` holds the results (pseudo_labels, adapted, per_class, frames, config, timing_s) already.
     """
     from uda_ros.eval.figures import label_grid, strategy_bars
     from uda_ros.eval.report import render_markdown, write_json, write_text
 
+    from uda_ros.eval.figure_rows import save_figure_rows
+
     out.mkdir(parents=True, exist_ok=True)
     figures = []
-    if images:
-        figures.append(label_grid(_pseudo_label_rows(images, label_sets, gts, figure_rows), out / "pseudo_labels.png",
+    rows = {"pseudo_labels": _pseudo_label_rows(images, label_sets, gts, figure_rows) if images else [],
+            "adapted": evaluation.figure_rows}
+    if rows["pseudo_labels"]:
+        figures.append(label_grid(rows["pseudo_labels"], out / "pseudo_labels.png",
                                   title="Adapt frames: rgb | Y* | Y^MC | Y^IR | GT").name)
-    if evaluation.figure_rows:
-        figures.append(label_grid(evaluation.figure_rows, out / "adapted.png",
+    if rows["adapted"]:
+        figures.append(label_grid(rows["adapted"], out / "adapted.png",
                                   title="Test frames: prediction of each adapted model").name)
+    save_figure_rows(out / "figure_rows.npz", rows)
     groups = {name: report[key] for key, name in (("pseudo_labels", "pseudo-labels"), ("adapted", "adapted"))
               if report.get(key)}
     if groups:

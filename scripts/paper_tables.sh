@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# The paper's evaluation on held-out synthetic target rooms: every strategy, both protocols, 5 and
+# 3 cm voxels, one `uda-ros adapt` per (protocol, voxel size, room), then one table per
+# (protocol, voxel size).
+#
+#   scripts/paper_tables.sh [--seeds "100 101 102"] [--voxels "0.05 0.03"] [--protocols "same cross"]
+#                           [--epochs 10] [--out docs/results/tables]
+#
+# same:  one 300-frame walk, adapt on the first 80 %, test on the last 20 %.
+# cross: adapt on a 240-frame walk (seq0), test on a second walk through the same room (seq1).
+# A run whose report.json exists is kept, so an interrupted invocation continues where it stopped.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+"$ROOT/scripts/setup.sh"
+UDA="$ROOT/.venv/bin/uda-ros"
+SEEDS="100 101 102" VOXELS="0.05 0.03" PROTOCOLS="same cross" EPOCHS=10 OUT="$ROOT/docs/results/tables"
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --seeds) SEEDS="$2"; shift 2 ;;
+    --voxels) VOXELS="$2"; shift 2 ;;
+    --protocols) PROTOCOLS="$2"; shift 2 ;;
+    --epochs) EPOCHS="$2"; shift 2 ;;
+    --out) OUT="$2"; shift 2 ;;
+    *) echo "paper_tables.sh: unknown option $1" >&2; exit 2 ;;
+  esac
+done
+RUNS="$ROOT/runs/tables"
+for protocol in $PROTOCOLS; do
+  for voxel in $VOXELS; do
+    name="${protocol}_$(awk "BEGIN { print $voxel * 100 }")cm"
+    dirs=()
+    for seed in $SEEDS; do
+      case "$protocol" in
+        same)
+          bag="$ROOT/bags/target_seed$seed"; test=()
+          [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 300 --out "$bag" ;;
+        cross)
+          bag="$ROOT/bags/cross/target_seed$seed/seq0"; test=(--test-bag "$ROOT/bags/cross/target_seed$seed/seq1")
+          [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 240 --sequences 2 \
+            --out "$ROOT/bags/cross/target_seed$seed" ;;
+        *) echo "paper_tables.sh: protocol must be same or cross, got $protocol" >&2; exit 2 ;;
+      esac
+      run="$RUNS/$name/target_seed$seed"
+      if [ ! -f "$run/report.json" ]; then
+        echo "[paper_tables] $protocol, voxel $voxel m, room $seed -> $run"
+        "$UDA" adapt "$bag" "${test[@]}" --voxel-size "$voxel" --epochs "$EPOCHS" --out "$run"
+      fi
+      dirs+=("$run")
+    done
+    "$UDA" table "${dirs[@]}" --out "$OUT/$name"
+  done
+done
+echo "[paper_tables] tables: $OUT/*/table.md"

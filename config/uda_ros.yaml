@@ -109,12 +109,14 @@ bag_player_node:
     rate: 0.0                      # real-time factor; 0 = as fast as the graph consumes (flow control)
     flow_control: true
     ack_timeout_s: 30.0
+    resend_attempts: 3             # an unacknowledged frame is sent again (e.g. a node restarted mid-run)
     wait_for: [/uda/labels/prediction]
     wait_for_posed: [/uda/map/integrated]
     wait_for_nodes: [segmentation_node, mapping_node, render_node, refine_node, trainer_node]
     startup_timeout_s: 300.0
     start_delay_s: 1.0
     adapt_fraction: 0.8            # the last 20% of the frames are test frames, as in `uda-ros adapt`
+    test_bag: ""                   # cross-sequence protocol: test on this bag instead (run_graph.sh --test-bag)
     color_format: rgb8
     depth_encoding: 32FC1
     adapt_at_end: true

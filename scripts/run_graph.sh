@@ -2,9 +2,10 @@
 # Runs the uda_ros node graph on a bag, every node its own process, until the adaptation round(s)
 # are done; leaves RUNDIR/report.json + report.md as `uda-ros adapt` does.
 #
-#   scripts/run_graph.sh BAG [--record OUTBAG] [--config FILE] [--name NAME] [--out RUNDIR]
+#   scripts/run_graph.sh BAG [--test-bag BAG2] [--record OUTBAG] [--config FILE] [--name NAME] [--out RUNDIR]
 #                            [--timeout SECONDS] [--resume] [-p NODE:PARAM:=VALUE ...]
 #
+# --test-bag: cross-sequence protocol (all of BAG adapts, BAG2 is the test set), as `uda-ros adapt`.
 # RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
 # -p sets one node's parameter, e.g. -p trainer_node:epochs:=1 -p render_node:mode:=every_n_keyframes.
 # DDS traffic stays on this host in a private domain (scripts/ros_env.sh) unless ROS_DOMAIN_ID /
@@ -13,14 +14,15 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '2,13p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_graph: error: $*" >&2; exit 2; }
 
 ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node bag_player_node"
-BAG="" RECORD="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0
+BAG="" TEST_BAG="" RECORD="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0
 declare -A EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
+    --test-bag) TEST_BAG="${2:?--test-bag needs BAG2}"; shift 2 ;;
     --record) RECORD="${2:?--record needs OUTBAG}"; shift 2 ;;
     --config) CONFIG="${2:?--config needs FILE}"; shift 2 ;;
     --name) NAME="${2:?--name needs NAME}"; shift 2 ;;
@@ -38,9 +40,11 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$BAG" ] || usage
 [ -e "$BAG" ] || die "$BAG: no such bag"
+[ -z "$TEST_BAG" ] || [ -e "$TEST_BAG" ] || die "$TEST_BAG: no such bag"
 [ -f "$CONFIG" ] || die "$CONFIG: no such parameter file"
 [ -z "$RECORD" ] || [ ! -e "$RECORD" ] || die "$RECORD: already exists"
 BAG="$(cd "$(dirname "$BAG")" && pwd)/$(basename "$BAG")"
+[ -z "$TEST_BAG" ] || TEST_BAG="$(cd "$(dirname "$TEST_BAG")" && pwd)/$(basename "$TEST_BAG")"
 NAME="${NAME:-$(basename "${BAG%.mcap}")}"
 RUN="${OUT:-$ROOT/runs/$NAME}"
 if [ -e "$RUN" ] && [ -n "$(ls -A "$RUN" 2>/dev/null)" ] && [ "$RESUME" = 0 ]; then
@@ -71,7 +75,7 @@ start() {
 }
 for node in "${NODES[@]}"; do
   case "$node" in
-    bag_player_node) start "$node" -p "bag:=$BAG" -p "wait_for_nodes:=[$waited]" ;;
+    bag_player_node) start "$node" -p "bag:=$BAG" ${TEST_BAG:+-p "test_bag:=$TEST_BAG"} -p "wait_for_nodes:=[$waited]" ;;
     bag_recorder_node) start "$node" -p "output:=$RECORD" ;;
     *) start "$node" ;;
   esac

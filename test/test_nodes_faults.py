@@ -214,3 +214,85 @@ def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, ra
     for stamp in frames.stamps("rgb", "pt"):  # every stored sample still reads back
         assert frames.get(stamp, "rgb").shape == (120, 160, 3) and frames.get(stamp, "pt").shape == (120, 160)
     assert SemanticTSDF.load(run / "mapping" / "map.npz").frames_integrated > 0
+
+
+@pytest.fixture(scope="module")
+def longer_bag(tmp_path_factory):
+    """60 frames: long enough to kill and restart nodes one after another while it plays."""
+    from uda_ros.sim.config import SimConfig
+    from uda_ros.sim.generate import write_sim_bag
+
+    path = tmp_path_factory.mktemp("bags") / "target60"
+    write_sim_bag(SimConfig(domain="target", seed=101, frames=60, width=160, height=120), path)
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_written(tmp_path, longer_bag,
+                                                                                        random_model):  # noqa: F811
+    import json
+
+    from test_nodes_integration import recorded
+    from uda_ros.graph.frame_store import FrameStore
+    from uda_ros.io.bag_reader import BagReader
+
+    run, rec = tmp_path / "run", tmp_path / "recorded"
+    g = Graph(tmp_path)
+    nodes = ["segmentation_node", "mapping_node", "render_node", "refine_node", "trainer_node", "bag_recorder_node"]
+    params = {
+        "segmentation_node": [f"model:={random_model}"],
+        "mapping_node": [f"run_dir:={run}", "mesh_period_s:=0.0"],
+        "render_node": [f"run_dir:={run}"],
+        "refine_node": [f"run_dir:={run}", "label_sets:=[ir_g]"],
+        "trainer_node": [f"run_dir:={run}", f"model:={random_model}", "epochs:=1", "strategy:=mc",
+                         "strategies:=[pt,mc]", "label_timeout_s:=20.0"],
+        "bag_recorder_node": [f"output:={rec}", "topics:=[/uda/labels/prediction,/uda/labels/refined/grid]"],
+        "bag_player_node": [f"bag:={longer_bag}", f"run_dir:={run}", "ack_timeout_s:=3.0", "resend_attempts:=10",
+                            f"wait_for_nodes:=[{','.join(nodes)}]"],
+    }
+
+    def sent() -> int:
+        path = run / "player" / "progress.json"
+        return json.loads(path.read_text())["sent"] if path.exists() else 0
+
+    def restart(*killed: str) -> None:
+        for node in killed:
+            g.kill(node)
+        time.sleep(1.0)
+        assert all(g.alive(n) for n in nodes + ["bag_player_node"] if n not in killed)
+        for node in killed:
+            g.start(node, *params[node])
+
+    try:
+        for node in nodes + ["bag_player_node"]:
+            g.start(node, *params[node])
+        wait_for(lambda: sent() >= 5, 180, "the player to send 5 frames")
+        restart("segmentation_node")  # acknowledges frames: the player resends what it missed
+        wait_for(lambda: sent() >= 20, 180, "the player to send 20 frames")
+        before = json.loads((run / "render" / "state.json").read_text())["scheduler"]["keyframes"]
+        stored = set(FrameStore(run / "refine" / "keyframes").stamps("rgb", "depth", "camera"))
+        restart("render_node", "refine_node")
+        g.wait_log("render_node", "resumed:", timeout=60)
+        wait_for(lambda: sent() >= 35, 180, "the player to send 35 frames")
+        restart("bag_player_node")
+        g.wait_log("bag_player_node", "end of bag", timeout=300)
+        wait_for((run / "report.json").exists, 300, "the final report")
+    finally:
+        codes = g.stop()
+    logs = {n: g.log(n) for n in codes}
+    assert codes == {n: 0 for n in codes}, {n: text[-1500:] for n, text in logs.items()}
+    assert "Traceback" not in "".join(logs.values())
+    assert "sending it again" in logs["bag_player_node"] and "resuming after" in logs["bag_player_node"]
+
+    frames = list(BagReader(longer_bag))
+    topics = recorded(rec)
+    # Every frame got a prediction although the segmentation node was down for a while.
+    assert {codec.stamp_ns(m) for m in topics["/uda/labels/prediction"]} == {f.stamp_ns for f in frames}
+    # Keyframes selected, and colour stored, before render and refine were killed are still in the round.
+    final = json.loads((run / "render" / "state.json").read_text())["scheduler"]["keyframes"]
+    assert len(before) >= 10 and final[:len(before)] == before
+    refined = {codec.stamp_ns(m) for m in topics["/uda/labels/refined/grid"]}
+    assert stored and stored <= refined
+    report = json.loads((run / "report.json").read_text())
+    assert report["frames"]["adapt"] >= len(stored) and set(report["adapted"]) == {"pt", "mc"}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -264,3 +265,100 @@ def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_traine
     update = topics["/uda/model/update"][-1].data
     assert Path(update).is_file() and Path(update).name == "ir_gi.pt"
     assert "swapped in" in (run / "logs" / "segmentation_node.log").read_text()
+
+
+@pytest.fixture(scope="module")
+def online_bag(tmp_path_factory) -> Path:
+    from uda_ros.sim.config import SimConfig
+    from uda_ros.sim.generate import write_sim_bag
+
+    path = tmp_path_factory.mktemp("bags") / "target60"
+    write_sim_bag(SimConfig(domain="target", seed=101, frames=60, width=160, height=120), path)
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, online_bag, briefly_trained_model):
+    from uda_ros.io.bag_reader import BagReader
+    from uda_ros.mapping.semantic_tsdf import SemanticTSDF
+    from uda_ros.models.predictor import Predictor
+
+    run, rec = tmp_path / "graph", tmp_path / "recorded"
+    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
+    # Played at a quarter of real time (12 s of frames): round 0 (after 10 keyframes) ends mid-stream.
+    params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
+              "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
+              "refine_node:label_sets:=[ir_g]", "render_node:mode:=every_n_keyframes", "render_node:every_n:=10",
+              "bag_player_node:rate:=0.25"]
+    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(online_bag), "--out", str(run), "--record", str(rec),
+           "--timeout", "600"] + [a for p in params for a in ("-p", p)]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
+    assert done.returncode == 0, done.stdout + done.stderr + logs
+
+    frames = list(BagReader(online_bag))
+    n_adapt = int(round(len(frames) * 0.8))
+    report = json.loads((run / "report.json").read_text())
+    assert report["config"]["final"] and report["config"]["round"] >= 1  # online round(s), then the final one
+    round0 = json.loads((run / "trainer" / "round_000" / "report.json").read_text())
+    assert round0["config"]["round"] == 0 and not round0["config"]["final"]
+    assert 10 <= round0["frames"]["adapt"] < n_adapt  # the map and keyframes built so far, not the whole sequence
+    # Mapping went on past round 0's map (at a fixed real-time rate a loaded CPU may drop a frame or two).
+    assert SemanticTSDF.load(run / "mapping" / "map.npz").frames_integrated >= max(round0["frames"]["adapt"] + 1,
+                                                                                   n_adapt - 3)
+
+    topics = recorded(rec)
+    updates = [m.data for m in topics["/uda/model/update"]]
+    assert len(updates) >= 2 and updates[0].endswith("round_000/mc.pt"), updates
+    old, new = Predictor.from_checkpoint(briefly_trained_model), Predictor.from_checkpoint(updates[0])
+    by_stamp = {f.stamp_ns: f for f in frames}
+    source_of = []  # per prediction in stream order: which model gave it
+    for msg in topics["/uda/labels/prediction"]:
+        rgb = by_stamp[codec.stamp_ns(msg)].rgb
+        got, a, b = codec.decode_mono8(msg, "prediction"), old.predict(rgb), new.predict(rgb)
+        if np.array_equal(a, b):
+            continue  # both models agree: no evidence either way
+        source_of.append((codec.stamp_ns(msg), "old" if np.array_equal(got, a) else "new" if np.array_equal(got, b)
+                          else "other"))
+    swapped = [s for s, who in source_of if who == "new"]
+    assert swapped, source_of
+    assert swapped[0] < frames[n_adapt - 1].stamp_ns, "the round-0 model should label adapt frames still being mapped"
+    first = source_of.index((swapped[0], "new"))
+    assert all(who == "old" for _, who in source_of[:first]), source_of  # the source model until the swap
+
+
+@pytest.mark.ros
+def test_player_plays_the_test_bag_after_the_bag_restamped(tmp_path, sim_bag, random_model):
+    from uda_ros.io.bag_reader import BagReader
+    from uda_ros.models.predictor import Predictor
+    from uda_ros.sim.config import SimConfig
+    from uda_ros.sim.generate import write_sim_bag
+
+    test_bag = tmp_path / "seq1"  # a second walk through the same room: its stamps overlap the first's
+    write_sim_bag(SimConfig(domain="target", seed=100, frames=6, width=160, height=120, sequence=1), test_bag)
+    out = tmp_path / "recorded"
+    g = Graph(tmp_path)
+    try:
+        g.start("segmentation_node", f"model:={random_model}")
+        g.start("bag_recorder_node", f"output:={out}", "topics:=[/uda/labels/prediction]")
+        g.start("bag_player_node", f"bag:={sim_bag}", f"test_bag:={test_bag}", f"run_dir:={tmp_path / 'run'}",
+                "wait_for_nodes:=[segmentation_node,bag_recorder_node]", "wait_for_posed:=[]", "adapt_at_end:=false")
+        g.wait_log("bag_player_node", "end of bag", timeout=75)
+    finally:
+        codes = g.stop()
+    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-2000:] for n in codes}
+
+    adapt, test = list(BagReader(sim_bag)), list(BagReader(test_bag))
+    topics = recorded(out)
+    n, n_adapt, test_start = map(int, re.search(r"(\d+) frames, (\d+) adapt, test from (\d+) ns",
+                                                g.log("bag_player_node")).groups())
+    assert n_adapt == len(adapt) and n == len(adapt) + len(test)
+    stamps = [codec.stamp_ns(m) for m in topics["/uda/labels/prediction"]]
+    assert stamps[:len(adapt)] == [f.stamp_ns for f in adapt] and len(stamps) == len(adapt) + len(test)
+    shifted = stamps[len(adapt):]
+    assert shifted[0] == test_start > adapt[-1].stamp_ns and shifted == sorted(shifted)
+    assert np.diff(shifted).tolist() == np.diff([f.stamp_ns for f in test]).tolist()  # spacing kept
+    predictor = Predictor.from_checkpoint(random_model)
+    for frame, msg in zip(test, topics["/uda/labels/prediction"][len(adapt):], strict=True):
+        np.testing.assert_array_equal(codec.decode_mono8(msg, "prediction"), predictor.predict(frame.rgb))

@@ -2,17 +2,20 @@
 
 Before the first frame it publishes the sequence description (SequenceInfo, latched on
 /uda/sequence): frames from test_start_ns on are the last (1 - adapt_fraction) of the bag, as in
-`uda-ros adapt`, and are segmented and evaluated but never mapped or trained on. Playback is at a
+`uda-ros adapt`, and are segmented and evaluated but never mapped or trained on (with test_bag:
+every frame of the bag adapts and the test bag's frames follow). Playback is at a
 real-time factor (`rate`), or as fast as the graph consumes it (`rate` 0 with flow control): after
 each frame the player waits, up to ack_timeout_s, for a message with the frame's stamp on every
 topic in `wait_for`, and for frames with a pose also in `wait_for_posed` (the mapper's
-acknowledgement). At the end of the bag it waits for the last frame, then calls /uda/adapt.
+acknowledgement); a frame not acknowledged in time is sent again once every node is up (a node
+restarted mid-run). At the end of the bag it waits for the last frame, then calls /uda/adapt.
 Progress is kept in RUN_DIR/player/progress.json: a restarted player resumes after the last frame
 it sent.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
@@ -38,6 +41,7 @@ class BagPlayerNode(Node):
         self.rate = p("rate", 0.0, "real-time factor (0: as fast as flow control allows)")
         self.flow_control = p("flow_control", True, "wait for the graph's acknowledgements of each frame")
         self.ack_timeout = p("ack_timeout_s", 30.0, "seconds to wait for one frame's acknowledgements")
+        self.resend_attempts = p("resend_attempts", 3, "times an unacknowledged frame is sent again (flow control)")
         self.wait_for = p("wait_for", [TOPIC_PREDICTION], "topics that must echo every frame's stamp")
         self.wait_for_posed = p("wait_for_posed", [TOPIC_MAP_INTEGRATED], "topics that must echo the stamp of "
                                                                           "frames with a pose")
@@ -45,6 +49,8 @@ class BagPlayerNode(Node):
         self.startup_timeout = p("startup_timeout_s", 300.0, "seconds to wait for those nodes")
         self.start_delay = p("start_delay_s", 1.0, "pause after they are up, for DDS matching")
         adapt_fraction = p("adapt_fraction", 0.8, "leading fraction of the frames that adapt; the rest test")
+        test_bag = p("test_bag", "", "second sequence to test on, played after the bag (then every frame of bag "
+                                     "adapts), as `uda-ros adapt --test-bag`")
         self.color_format = p("color_format", "rgb8", "colour encoding: rgb8, bgr8, jpeg or png (lossy jpeg changes "
                                                       "Y* against uda-ros adapt)")
         self.depth_encoding = p("depth_encoding", "32FC1", "depth encoding: 32FC1 (lossless) or 16UC1")
@@ -66,8 +72,21 @@ class BagPlayerNode(Node):
         self.progress_path = run_dir / "player" / "progress.json"
         self.resume_after = (json.loads(self.progress_path.read_text())["last_stamp_ns"]
                              if resume and self.progress_path.exists() else -1)
-        n_adapt = int(round(len(self.reader) * adapt_fraction))
         stamps = [f.stamp_ns for f in self.reader]  # the split is over the frames the reader yields, like adapt's
+        self.test_reader, self.test_shift = None, 0
+        if test_bag:
+            # Cross-sequence protocol: the whole bag adapts; the test bag's frames follow, restamped to
+            # come after it (both walks may start at the same time), and are only segmented and evaluated.
+            self.test_reader = BagReader(test_bag, self.topics)
+            test_stamps = [f.stamp_ns for f in self.test_reader]
+            if not test_stamps:
+                raise InputError(f"{test_bag}: no frames to test on")
+            period = (stamps[-1] - stamps[0]) // max(1, len(stamps) - 1) if stamps else 0
+            self.test_shift = (stamps[-1] + max(period, 1) - test_stamps[0]) if stamps else 0
+            n_adapt = len(stamps)
+            stamps += [s + self.test_shift for s in test_stamps]
+        else:
+            n_adapt = int(round(len(self.reader) * adapt_fraction))
         self.sequence = SequenceInfo(source=str(Path(bag).resolve()), frames=len(stamps), adapt_frames=min(n_adapt, len(stamps)),
                                      test_start_ns=stamps[n_adapt] if n_adapt < len(stamps) else None,
                                      has_semantic_gt=self.reader.has_semantic_gt,
@@ -121,16 +140,39 @@ class BagPlayerNode(Node):
                 self._acked.notify_all()
         return take
 
-    def _await_acks(self, stamp: int, topics: list[str]) -> None:
+    def _await_acks(self, stamp: int, topics: list[str]) -> list[str]:
+        """Waits for `stamp` on every topic; returns the topics that did not echo it in time."""
         deadline = time.monotonic() + self.ack_timeout
+        missing = []
         with self._acked:
             for topic in topics:
                 if not self._acked.wait_for(lambda: stamp in self._acks[topic] or self._stop.is_set(),
                                             max(0.0, deadline - time.monotonic())):
                     self.ack_timeouts += 1
+                    missing.append(topic)
                     self.get_logger().warning(f"{topic}: no message for frame {stamp} ns within {self.ack_timeout:.0f} s")
             for seen in self._acks.values():  # older stamps are never waited for again
                 seen.difference_update([s for s in seen if s <= stamp])
+        return missing
+
+    def _send(self, frame, topics: list[str]) -> None:
+        """Publishes a frame; with flow control, sends it again while a node that acknowledges it was away.
+
+        A node killed and restarted mid-run misses what was sent meanwhile: the frame is resent
+        (up to resend_attempts times) once every node in wait_for_nodes is up again. Nodes that already
+        have the frame reject the repeated stamp (logged), so a resend never integrates a frame twice.
+        """
+        for attempt in range(self.resend_attempts + 1):
+            if attempt:
+                self.get_logger().warning(f"frame {frame.stamp_ns} ns: sending it again ({attempt}/{self.resend_attempts}) "
+                                          "once every node is up")
+                self._await_nodes()
+                self._stop.wait(self.start_delay)
+            self._publish(frame)
+            if not (self.flow_control and self.rate == 0) or not self._await_acks(frame.stamp_ns, topics):
+                return
+            if self._stop.is_set():
+                return
 
     def _await_nodes(self) -> None:
         deadline = time.monotonic() + self.startup_timeout
@@ -158,6 +200,12 @@ class BagPlayerNode(Node):
             pub["instance"].publish(rc.encode(codec.encode_instance(frame.instance_gt, s)))
         pub["color"].publish(rc.encode(codec.encode_color(frame.rgb, s, self.color_format)))
 
+    def _frames(self):
+        yield from self.reader
+        if self.test_reader is not None:
+            for frame in self.test_reader:
+                yield dataclasses.replace(frame, stamp_ns=frame.stamp_ns + self.test_shift)
+
     def _play(self) -> None:
         from uda_ros.eval.report import write_json
 
@@ -170,7 +218,7 @@ class BagPlayerNode(Node):
             self.flow_control = False
         self._stop.wait(self.start_delay)
         t_start, first, last, topics = time.monotonic(), None, None, []
-        for frame in self.reader:
+        for frame in self._frames():
             if self._stop.is_set():
                 return
             if frame.stamp_ns <= self.resume_after:
@@ -178,12 +226,10 @@ class BagPlayerNode(Node):
             first = frame.stamp_ns if first is None else first
             if self.rate > 0:
                 self._stop.wait(max(0.0, t_start + (frame.stamp_ns - first) / 1e9 / self.rate - time.monotonic()))
-            self._publish(frame)
+            topics = self.wait_for + (self.wait_for_posed if frame.pose is not None else [])
+            self._send(frame, topics)
             self.sent += 1
             last = frame.stamp_ns
-            topics = self.wait_for + (self.wait_for_posed if frame.pose is not None else [])
-            if self.flow_control and self.rate == 0:
-                self._await_acks(last, topics)
             write_json(self.progress_path, {"last_stamp_ns": last, "sent": self.sent})
             if self.sent % 50 == 0:
                 self.get_logger().info(f"sent {self.sent} frames ({self.ack_timeouts} acknowledgement timeouts)")

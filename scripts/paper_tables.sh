@@ -7,7 +7,7 @@
 #                           [--epochs 10] [--out docs/results/tables]
 #
 # same:  one 300-frame walk, adapt on the first 80 %, test on the last 20 %.
-# cross: adapt on a 240-frame walk (seq0), test on a second walk through the same room (seq1).
+# cross: adapt on a 150-frame walk (seq0), test on a second 150-frame walk through the same room (seq1).
 # A run whose report.json exists is kept, so an interrupted invocation continues where it stopped.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -36,7 +36,7 @@ for protocol in $PROTOCOLS; do
           [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 300 --out "$bag" ;;
         cross)
           bag="$ROOT/bags/cross/target_seed$seed/seq0"; test=(--test-bag "$ROOT/bags/cross/target_seed$seed/seq1")
-          [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 240 --sequences 2 \
+          [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 150 --sequences 2 \
             --out "$ROOT/bags/cross/target_seed$seed" ;;
         *) echo "paper_tables.sh: protocol must be same or cross, got $protocol" >&2; exit 2 ;;
       esac

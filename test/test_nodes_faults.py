@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from test_nodes_integration import Graph, private_domain, random_model, sim_bag  # noqa: F401 - fixtures
+from test_nodes_integration import Graph, online_bag, private_domain, random_model, sim_bag  # noqa: F401 - fixtures
 from uda_ros.constants import NYU40_PALETTE
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.io import image_codec as codec
@@ -216,21 +216,10 @@ def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, ra
     assert SemanticTSDF.load(run / "mapping" / "map.npz").frames_integrated > 0
 
 
-@pytest.fixture(scope="module")
-def longer_bag(tmp_path_factory):
-    """60 frames: long enough to kill and restart nodes one after another while it plays."""
-    from uda_ros.sim.config import SimConfig
-    from uda_ros.sim.generate import write_sim_bag
-
-    path = tmp_path_factory.mktemp("bags") / "target60"
-    write_sim_bag(SimConfig(domain="target", seed=101, frames=60, width=160, height=120), path)
-    return path
-
-
 @pytest.mark.slow
 @pytest.mark.ros
-def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_written(tmp_path, longer_bag,
-                                                                                        random_model):  # noqa: F811
+def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_written(
+        tmp_path, online_bag, random_model):  # noqa: F811 - fixtures
     import json
 
     from test_nodes_integration import recorded
@@ -248,7 +237,7 @@ def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_w
         "trainer_node": [f"run_dir:={run}", f"model:={random_model}", "epochs:=1", "strategy:=mc",
                          "strategies:=[pt,mc]", "label_timeout_s:=20.0"],
         "bag_recorder_node": [f"output:={rec}", "topics:=[/uda/labels/prediction,/uda/labels/refined/grid]"],
-        "bag_player_node": [f"bag:={longer_bag}", f"run_dir:={run}", "ack_timeout_s:=3.0", "resend_attempts:=10",
+        "bag_player_node": [f"bag:={online_bag}", f"run_dir:={run}", "ack_timeout_s:=3.0", "resend_attempts:=10",
                             f"wait_for_nodes:=[{','.join(nodes)}]"],
     }
 
@@ -285,7 +274,7 @@ def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_w
     assert "Traceback" not in "".join(logs.values())
     assert "sending it again" in logs["bag_player_node"] and "resuming after" in logs["bag_player_node"]
 
-    frames = list(BagReader(longer_bag))
+    frames = list(BagReader(online_bag))
     topics = recorded(rec)
     # Every frame got a prediction although the segmentation node was down for a while.
     assert {codec.stamp_ns(m) for m in topics["/uda/labels/prediction"]} == {f.stamp_ns for f in frames}

@@ -101,14 +101,37 @@ def recorded(bag: Path) -> dict[str, list]:
     return out
 
 
-@pytest.fixture(scope="module")
-def sim_bag(tmp_path_factory) -> Path:
+def small_sim_bag(tmp_path_factory, seed: int, frames: int) -> Path:
+    """A 160x120 target-domain scan of room `seed`."""
     from uda_ros.sim.config import SimConfig
     from uda_ros.sim.generate import write_sim_bag
 
-    path = tmp_path_factory.mktemp("bags") / "target"
-    write_sim_bag(SimConfig(domain="target", seed=100, frames=15, width=160, height=120), path)
+    path = tmp_path_factory.mktemp("bags") / f"target{seed}_{frames}"
+    write_sim_bag(SimConfig(domain="target", seed=seed, frames=frames, width=160, height=120), path)
     return path
+
+
+@pytest.fixture(scope="module")
+def sim_bag(tmp_path_factory) -> Path:
+    return small_sim_bag(tmp_path_factory, 100, 15)
+
+
+@pytest.fixture(scope="module")
+def online_bag(tmp_path_factory) -> Path:
+    """60 frames: long enough for an online round, or to kill and restart nodes one after another, while it plays."""
+    return small_sim_bag(tmp_path_factory, 101, 60)
+
+
+def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int) -> tuple[Path, Path]:
+    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE; asserts it succeeded; (run dir, recording)."""
+    run, rec = tmp_path / "graph", tmp_path / "recorded"
+    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
+    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(bag), "--out", str(run), "--record", str(rec),
+           "--timeout", str(timeout)] + [a for p in params for a in ("-p", p)]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 300)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
+    assert done.returncode == 0, done.stdout + done.stderr + logs
+    return run, rec
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +148,23 @@ def random_model(tmp_path_factory) -> Path:
     return path
 
 
+def play_through_segmentation(tmp_path: Path, bag: Path, model: Path, *, segmentation: tuple[str, ...] = (),
+                              player: tuple[str, ...] = ()) -> tuple["Graph", Path]:
+    """Player -> segmentation node -> recorder of /uda/labels/prediction, to the end of `bag`; (graph, recording)."""
+    out = tmp_path / "recorded"
+    g = Graph(tmp_path)
+    try:
+        g.start("segmentation_node", f"model:={model}", *segmentation)
+        g.start("bag_recorder_node", f"output:={out}", "topics:=[/uda/labels/prediction]")
+        g.start("bag_player_node", f"bag:={bag}", f"run_dir:={tmp_path / 'run'}", *player,
+                "wait_for_nodes:=[segmentation_node,bag_recorder_node]", "wait_for_posed:=[]", "adapt_at_end:=false")
+        g.wait_log("bag_player_node", "end of bag", timeout=75)
+    finally:
+        codes = g.stop()
+    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-2000:] for n in codes}
+    return g, out
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize("color_format, transport", [("rgb8", "raw"), ("png", "compressed")])
 def test_player_segmentation_recorder_give_the_offline_prediction_of_every_frame(tmp_path, sim_bag, random_model,
@@ -132,17 +172,8 @@ def test_player_segmentation_recorder_give_the_offline_prediction_of_every_frame
     from uda_ros.io.bag_reader import BagReader
     from uda_ros.models.predictor import Predictor
 
-    out = tmp_path / "recorded"
-    g = Graph(tmp_path)
-    try:
-        g.start("segmentation_node", f"model:={random_model}", f"color_transport:={transport}")
-        g.start("bag_recorder_node", f"output:={out}", "topics:=[/uda/labels/prediction]")
-        g.start("bag_player_node", f"bag:={sim_bag}", f"run_dir:={tmp_path / 'run'}", f"color_format:={color_format}",
-                "wait_for_nodes:=[segmentation_node,bag_recorder_node]", "wait_for_posed:=[]", "adapt_at_end:=false")
-        g.wait_log("bag_player_node", "end of bag", timeout=75)
-    finally:
-        codes = g.stop()
-    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-2000:] for n in codes}
+    g, out = play_through_segmentation(tmp_path, sim_bag, random_model, segmentation=(f"color_transport:={transport}",),
+                                       player=(f"color_format:={color_format}",))
     assert "0 acknowledgement timeouts" in g.log("bag_player_node")
 
     frames = list(BagReader(sim_bag))
@@ -237,15 +268,9 @@ def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_traine
     from uda_ros.io.bag_reader import BagReader
     from uda_ros.pipeline.adapt import AdaptConfig, run_adapt
 
-    run, rec = tmp_path / "graph", tmp_path / "recorded"
-    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=2", "trainer_node:label_timeout_s:=30.0"]
-    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(sim_bag), "--out", str(run), "--record", str(rec),
-           "--timeout", "900"] + [a for p in params for a in ("-p", p)]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
-    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
-    assert done.returncode == 0, done.stdout + done.stderr + logs
+    run, rec = run_graph_sh(tmp_path, sim_bag, params, timeout=900)
     graph = json.loads((run / "report.json").read_text())
     assert (run / "report.md").is_file() and (run / "pseudo_labels.png").is_file()
 
@@ -267,16 +292,6 @@ def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_traine
     assert "swapped in" in (run / "logs" / "segmentation_node.log").read_text()
 
 
-@pytest.fixture(scope="module")
-def online_bag(tmp_path_factory) -> Path:
-    from uda_ros.sim.config import SimConfig
-    from uda_ros.sim.generate import write_sim_bag
-
-    path = tmp_path_factory.mktemp("bags") / "target60"
-    write_sim_bag(SimConfig(domain="target", seed=101, frames=60, width=160, height=120), path)
-    return path
-
-
 @pytest.mark.slow
 @pytest.mark.ros
 def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, online_bag, briefly_trained_model):
@@ -284,18 +299,12 @@ def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, onlin
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF
     from uda_ros.models.predictor import Predictor
 
-    run, rec = tmp_path / "graph", tmp_path / "recorded"
-    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
     # Played at a quarter of real time (12 s of frames): round 0 (after 10 keyframes) ends mid-stream.
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
               "refine_node:label_sets:=[ir_g]", "render_node:mode:=every_n_keyframes", "render_node:every_n:=10",
               "bag_player_node:rate:=0.25"]
-    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(online_bag), "--out", str(run), "--record", str(rec),
-           "--timeout", "600"] + [a for p in params for a in ("-p", p)]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
-    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
-    assert done.returncode == 0, done.stdout + done.stderr + logs
+    run, rec = run_graph_sh(tmp_path, online_bag, params, timeout=600)
 
     frames = list(BagReader(online_bag))
     n_adapt = int(round(len(frames) * 0.8))
@@ -337,17 +346,7 @@ def test_player_plays_the_test_bag_after_the_bag_restamped(tmp_path, sim_bag, ra
 
     test_bag = tmp_path / "seq1"  # a second walk through the same room: its stamps overlap the first's
     write_sim_bag(SimConfig(domain="target", seed=100, frames=6, width=160, height=120, sequence=1), test_bag)
-    out = tmp_path / "recorded"
-    g = Graph(tmp_path)
-    try:
-        g.start("segmentation_node", f"model:={random_model}")
-        g.start("bag_recorder_node", f"output:={out}", "topics:=[/uda/labels/prediction]")
-        g.start("bag_player_node", f"bag:={sim_bag}", f"test_bag:={test_bag}", f"run_dir:={tmp_path / 'run'}",
-                "wait_for_nodes:=[segmentation_node,bag_recorder_node]", "wait_for_posed:=[]", "adapt_at_end:=false")
-        g.wait_log("bag_player_node", "end of bag", timeout=75)
-    finally:
-        codes = g.stop()
-    assert codes == {n: 0 for n in codes}, {n: g.log(n)[-2000:] for n in codes}
+    g, out = play_through_segmentation(tmp_path, sim_bag, random_model, player=(f"test_bag:={test_bag}",))
 
     adapt, test = list(BagReader(sim_bag)), list(BagReader(test_bag))
     topics = recorded(out)

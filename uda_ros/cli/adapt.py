@@ -23,6 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--labels-topic", help="take Y* from this mono8 topic of the bag instead of the network")
     p.add_argument("--model", type=Path, help="source checkpoint (default: the committed default model)")
     p.add_argument("--epochs", type=int, default=10, help="fine-tuning epochs (IR_GI runs half, default 10)")
+    p.add_argument("--batchnorm", choices=("frozen", "train"), default="frozen",
+                   help="BatchNorm statistics while fine-tuning: frozen (default; batch 4 of one room's frames is "
+                        "one view's statistics) or train (updated per batch)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="run directory (report.json, report.md, figures)")
@@ -43,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, labels_topic=args.labels_topic,
         model=args.model, epochs=args.epochs, device=args.device, seed=args.seed,
+        freeze_batchnorm=args.batchnorm == "frozen",
     )
     report = run_adapt(cfg)
     summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}

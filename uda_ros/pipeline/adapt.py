@@ -49,6 +49,7 @@ class AdaptConfig:
     epochs: int = 10
     lr: float = 1e-5
     batch_size: int = 4
+    freeze_batchnorm: bool = True  # see TrainConfig.freeze_batchnorm
     device: str = "cpu"
     seed: int = 0
     adapt_fraction: float = 0.8
@@ -163,7 +164,8 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
 
     # One copy of the source model fine-tuned per strategy; every model evaluated on the test frames.
     models = {"pt": source_model}
-    ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device)
+    ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device,
+                           freeze_batchnorm=cfg.freeze_batchnorm)
     t0 = time.perf_counter()
     for strategy in cfg.strategies:
         if strategy != "pt":

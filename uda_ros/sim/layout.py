@@ -906,6 +906,14 @@ def _maybe(pl: _Placer, items, corner_first: bool = False) -> None:
                 _free_spot(pl, f, True)
 
 
+def _maybe_wall_shelf(pl: _Placer, P: Props, p: float, heights: tuple[float, float]) -> None:
+    """With probability p, a wall shelf mounted at a height drawn from `heights` (metres)."""
+    rng = pl.step("wall shelf")
+    if rng.random() < p:
+        ws = wall_shelf(rng, P)
+        pl.mount_random(ws.objects, ws.width, 0.45, heights)
+
+
 def _key_piece(pl: _Placer, make) -> tuple[Furniture, tuple[int, float] | None]:
     """The room's main piece against a wall; if it does not fit, retry with other sizes, and at last
     stand it free in the room (then no wall position is returned)."""
@@ -1038,10 +1046,7 @@ def _kitchen(pl: _Placer, P: Props) -> None:
     if rng.random() < 0.6:
         obj, tw, th = towel(rng)
         pl.mount_random([obj], tw, th, (0.9, 1.3))
-    rng = pl.step("wall shelf")
-    if rng.random() < 0.4:
-        ws = wall_shelf(rng, P)
-        pl.mount_random(ws.objects, ws.width, 0.45, (1.4, 1.7))
+    _maybe_wall_shelf(pl, P, 0.4, (1.4, 1.7))
     _maybe(pl, [("trash can", trash_can, 0.6), ("box", cardboard_box, 0.3), ("stool", lambda r: stool(r, P), 0.3)])
     rng = pl.step("mat")
     if rng.random() < 0.4 and got_run:
@@ -1068,10 +1073,7 @@ def _bathroom(pl: _Placer, P: Props) -> None:
         rng = pl.step("towel", k)
         obj, tw, th = towel(rng)
         pl.mount_random([obj], tw, th, (0.8, 1.2))
-    rng = pl.step("wall shelf")
-    if rng.random() < 0.5:
-        ws = wall_shelf(rng, P)
-        pl.mount_random(ws.objects, ws.width, 0.45, (1.3, 1.6))
+    _maybe_wall_shelf(pl, P, 0.5, (1.3, 1.6))
     rng = pl.step("mat")
     if rng.random() < 0.7:
         x, y = (pl.W / 2 + U(rng, -0.3, 0.3), pl.D / 2 + U(rng, -0.3, 0.3))

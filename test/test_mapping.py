@@ -224,15 +224,20 @@ def test_memory_budget_exhaustion_raises_one_line_error(frames):
     assert LabelRenderer(tsdf).render(DEFAULT_INTRINSICS, frames[0].pose).labels.any()
 
 
+def assert_same_renders(a: SemanticTSDF, b: SemanticTSDF, frames) -> None:
+    """Y^MC labels and depth of the two maps are identical at every frame's pose."""
+    ra, rb = LabelRenderer(a), LabelRenderer(b)
+    for f in frames:
+        x, y = ra.render(f.intrinsics, f.pose), rb.render(f.intrinsics, f.pose)
+        np.testing.assert_array_equal(x.labels, y.labels)
+        np.testing.assert_array_equal(x.depth, y.depth)
+
+
 def test_map_grows_beyond_initial_block_count(frames, oracle_map):
     small = build(frames, initial_memory_mb=1.0)
     assert small.capacity_blocks > SemanticTSDF(MapConfig(initial_memory_mb=1.0)).capacity_blocks
     assert small.num_blocks == oracle_map.num_blocks
-    a, b = LabelRenderer(small), LabelRenderer(oracle_map)
-    for f in frames[::10]:
-        ra, rb = a.render(f.intrinsics, f.pose), b.render(f.intrinsics, f.pose)
-        np.testing.assert_array_equal(ra.labels, rb.labels)
-        np.testing.assert_array_equal(ra.depth, rb.depth)
+    assert_same_renders(small, oracle_map, frames[::10])
 
 
 def test_memory_accounting(oracle_map):
@@ -268,11 +273,7 @@ def test_save_load_round_trip(tmp_path, oracle_map, frames):
     loaded = SemanticTSDF.load(path)
     assert loaded.cfg == oracle_map.cfg and loaded.num_blocks == oracle_map.num_blocks
     assert loaded.frames_integrated == oracle_map.frames_integrated
-    a, b = LabelRenderer(oracle_map), LabelRenderer(loaded)
-    for f in frames[::10]:
-        ra, rb = a.render(f.intrinsics, f.pose), b.render(f.intrinsics, f.pose)
-        np.testing.assert_array_equal(ra.labels, rb.labels)
-        np.testing.assert_array_equal(ra.depth, rb.depth)
+    assert_same_renders(oracle_map, loaded, frames[::10])
     # The loaded map keeps integrating.
     assert loaded.integrate_frame(frames[0], frames[0].semantic_gt)
 

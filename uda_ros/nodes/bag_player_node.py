@@ -81,8 +81,9 @@ class BagPlayerNode(Node):
             test_stamps = [f.stamp_ns for f in self.test_reader]
             if not test_stamps:
                 raise InputError(f"{test_bag}: no frames to test on")
-            period = (stamps[-1] - stamps[0]) // max(1, len(stamps) - 1) if stamps else 0
-            self.test_shift = (stamps[-1] + max(period, 1) - test_stamps[0]) if stamps else 0
+            if stamps:  # one frame period after the bag's last frame
+                period = (stamps[-1] - stamps[0]) // max(1, len(stamps) - 1)
+                self.test_shift = stamps[-1] + max(period, 1) - test_stamps[0]
             n_adapt = len(stamps)
             stamps += [s + self.test_shift for s in test_stamps]
         else:

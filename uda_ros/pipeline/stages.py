@@ -152,10 +152,9 @@ def write_run_report(out: Path, report: dict, *, images: list[np.ndarray], label
 
     `report` holds the results (pseudo_labels, adapted, per_class, frames, config, timing_s) already.
     """
+    from uda_ros.eval.figure_rows import save_figure_rows
     from uda_ros.eval.figures import label_grid, strategy_bars
     from uda_ros.eval.report import render_markdown, write_json, write_text
-
-    from uda_ros.eval.figure_rows import save_figure_rows
 
     out.mkdir(parents=True, exist_ok=True)
     figures = []

@@ -14,7 +14,7 @@ if [ $# -gt 0 ] && [ "${1#-}" = "$1" ]; then BAG="$1"; shift; fi
 if [ -z "$BAG" ]; then
   # A held-out target room (uda_ros/sim/seeds.py): never seen by the source model.
   BAG="$ROOT/bags/demo_target_seed100_${UDA_ROS_DEMO_FRAMES:=150}f"
-  [ -d "$BAG" ] || "$UDA" sim --domain target --seed 100 --frames "$UDA_ROS_DEMO_FRAMES" --out "$BAG"
+  "$UDA" sim --domain target --seed 100 --frames "$UDA_ROS_DEMO_FRAMES" --out "$BAG" --keep-current
 fi
 "$UDA" info "$BAG"
 RUN="$ROOT/runs/demo-$(date +%Y%m%d-%H%M%S)"

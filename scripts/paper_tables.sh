@@ -33,11 +33,11 @@ for protocol in $PROTOCOLS; do
       case "$protocol" in
         same)
           bag="$ROOT/bags/target_seed$seed"; test=()
-          [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 300 --out "$bag" ;;
+          "$UDA" sim --domain target --seed "$seed" --frames 300 --out "$bag" --keep-current ;;
         cross)
           bag="$ROOT/bags/cross/target_seed$seed/seq0"; test=(--test-bag "$ROOT/bags/cross/target_seed$seed/seq1")
-          [ -d "$bag" ] || "$UDA" sim --domain target --seed "$seed" --frames 150 --sequences 2 \
-            --out "$ROOT/bags/cross/target_seed$seed" ;;
+          "$UDA" sim --domain target --seed "$seed" --frames 150 --sequences 2 \
+            --out "$ROOT/bags/cross/target_seed$seed" --keep-current ;;
         *) echo "paper_tables.sh: protocol must be same or cross, got $protocol" >&2; exit 2 ;;
       esac
       run="$RUNS/$name/target_seed$seed"

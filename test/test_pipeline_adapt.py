@@ -24,14 +24,12 @@ def test_oracle_labels_give_multiview_labels_above_85(sim_bag, tmp_path):
                  "--out", str(run)]) == 0
     report = json.loads((run / "report.json").read_text())
     assert report["pseudo_labels"]["pt"] == pytest.approx(100.0)
-    # Windows give the structured-light sensor no depth (by design of the sim, as on real glass), so
-    # the map holds no window surface and Y^MC leaves them 0: IoU 0 for that class. Every class the
-    # depth sensor sees must come back through the map at >= 85 mIoU (~90 measured); with windows
-    # the mIoU of all classes is ~85.
+    # Window panes give the structured-light sensor no depth (as real glass), so the map holds only
+    # their frames and sills and Y^MC leaves the panes 0: window is the one class well below the rest.
     per_class = report["per_class"]["pseudo_labels"]["mc"]
-    assert per_class.pop("window", 0.0) < 1.0
-    assert sum(per_class.values()) / len(per_class) >= 85.0
-    assert report["pseudo_labels"]["mc"] >= 80.0
+    assert per_class.pop("window") < 60.0
+    assert min(per_class.values()) >= 70.0
+    assert report["pseudo_labels"]["mc"] >= 85.0
     assert report["frames"] == {"adapt": 240, "test": 60, "integrated": 240}
     assert set(report["adapted"]) == {"pt"}
 

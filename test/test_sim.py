@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.util
+import json
 from collections import Counter
 
 import numpy as np
@@ -12,8 +14,8 @@ import pytest
 from uda_ros.constants import NYU40_ID
 from uda_ros.errors import InputError
 from uda_ros.sim import seeds
-from uda_ros.sim.config import SimConfig
-from uda_ros.sim.generate import build_scene, iter_frames, true_poses, write_sim_bag
+from uda_ros.sim.config import SIM_VERSION, SimConfig
+from uda_ros.sim.generate import PROVENANCE_FILE, build_scene, iter_frames, true_poses, write_sim_bag
 from uda_ros.sim.layout import ROOM_TYPES, room_type_of
 from uda_ros.sim.sensor import depth_measurement
 
@@ -95,9 +97,23 @@ def test_room_type_follows_seed():
     assert set(seeds.SOURCE_EVAL_SEEDS).isdisjoint(seeds.SOURCE_TRAIN_SEEDS)
 
 
-def test_depth_holes_on_windows_and_range(target_frames):
+def test_window_panes_return_no_depth_but_their_frames_do():
+    cfg = SimConfig(domain="target", seed=101, **SMALL)  # a living room: 1-3 windows
+    _, views = _spread_views(cfg, every=10)
+    rng = np.random.default_rng(0)
+    pane = frame = 0
+    for out in views:
+        window = out.semantic == NYU40_ID["window"]
+        assert not (out.transparent & ~window).any()
+        depth = depth_measurement(out.depth, out.cos_incidence, out.transparent, cfg, rng)
+        assert np.all(depth[out.transparent] == 0)
+        pane += int(out.transparent.sum())
+        frame += int((depth[window & ~out.transparent] > 0).sum())
+    assert pane > 1000 and frame > 100  # both seen; the frames give the map a window surface
+
+
+def test_depth_range_and_quantisation(target_frames):
     for f in target_frames:
-        assert np.all(f.depth[f.semantic_gt == NYU40_ID["window"]] == 0)
         assert f.depth.max() <= 5.0
         mm = f.depth * 1000
         assert np.allclose(mm, np.round(mm), atol=2e-3)  # quantised to millimetres
@@ -107,7 +123,7 @@ def test_depth_holes_on_windows_and_range(target_frames):
 def test_depth_noise_grows_with_distance_and_grazing_holes():
     cfg = SimConfig()
     rng = np.random.default_rng(0)
-    wall = np.full((200, 200), NYU40_ID["wall"], dtype=np.uint8)
+    wall = np.zeros((200, 200), dtype=bool)  # nothing transparent
     facing = np.ones((200, 200), dtype=np.float32)
     stds = []
     for z in (1.0, 2.5, 4.0):
@@ -120,8 +136,8 @@ def test_depth_noise_grows_with_distance_and_grazing_holes():
     assert np.all(far == 0)
     grazing = np.full((50, 50), np.cos(np.deg2rad(80)), np.float32)
     assert np.all(depth_measurement(np.full((50, 50), 2.0, np.float32), grazing, wall[:50, :50], cfg, rng) == 0)
-    window = np.full((50, 50), NYU40_ID["window"], dtype=np.uint8)
-    assert np.all(depth_measurement(np.full((50, 50), 2.0, np.float32), facing[:50, :50], window, cfg, rng) == 0)
+    pane = np.ones((50, 50), dtype=bool)
+    assert np.all(depth_measurement(np.full((50, 50), 2.0, np.float32), facing[:50, :50], pane, cfg, rng) == 0)
 
 
 def test_pose_dropout_fraction():
@@ -254,3 +270,20 @@ def test_single_sequence_writes_out_dir_itself(tmp_path):
     pytest.importorskip("uda_ros.io.bag_writer")
     paths = write_sim_bag(SimConfig(domain="source", seed=0, frames=2, width=32, height=24), tmp_path / "bag")
     assert paths == [tmp_path / "bag"] and (tmp_path / "bag" / "metadata.yaml").is_file()
+
+
+def test_keep_current_keeps_a_bag_of_this_simulator_and_rewrites_a_stale_one(tmp_path):
+    cfg = SimConfig(domain="source", seed=0, frames=2, width=32, height=24)
+    (bag,) = write_sim_bag(cfg, tmp_path / "bag")
+    provenance = json.loads((bag / PROVENANCE_FILE).read_text())
+    assert provenance["sim_version"] == SIM_VERSION and provenance["config"]["seed"] == 0
+    mcap = next(bag.glob("*.mcap"))
+    written = mcap.stat().st_mtime_ns
+    assert write_sim_bag(cfg, bag, keep_current=True) == [bag]
+    assert mcap.stat().st_mtime_ns == written
+    provenance["sim_version"] -= 1  # a bag of an older simulator
+    (bag / PROVENANCE_FILE).write_text(json.dumps(provenance))
+    write_sim_bag(cfg, bag, keep_current=True)
+    assert json.loads((bag / PROVENANCE_FILE).read_text())["sim_version"] == SIM_VERSION
+    write_sim_bag(dataclasses.replace(cfg, frames=3), bag, keep_current=True)  # other settings: rewritten
+    assert json.loads((bag / PROVENANCE_FILE).read_text())["config"]["frames"] == 3

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.models.checkpoint import load_checkpoint
 from uda_ros.models.registry import DEFAULT_MODEL, INPUT_MEAN, INPUT_STD, build_model
 from uda_ros.train import pretrain as pretrain_module
+from uda_ros.pipeline.parallel_finetune import auto_workers, finetune_strategies
 from uda_ros.pipeline.stages import FinetuneConfig, epochs_for, strategy_dataset
 from uda_ros.train.datasets import LabeledImages, labeled_arrays
 from uda_ros.train.trainer import TrainConfig, train
@@ -200,6 +202,25 @@ def test_paper_finetuning_settings():
     assert FinetuneConfig().freeze_batchnorm and not cfg.freeze_batchnorm  # fine-tuning only
     with pytest.raises(InputError, match="schedule"):
         TrainConfig(schedule="cosine")
+
+
+def test_strategies_trained_in_worker_processes_match_training_in_process():
+    images, labels = _toy_set(8)
+    rng = np.random.default_rng(1)
+    sets = {"mc": labels, "ir_g": [rng.integers(0, NUM_CLASSES, lab.shape, dtype=np.uint8) for lab in labels]}
+    sets["ir_i"] = sets["ir_g"][::-1]
+    source = _fresh_model().eval()
+    cfg = FinetuneConfig(epochs=2, lr=1e-3)
+    here = finetune_strategies(source, images, sets, ("pt", "mc", "ir_gi"), cfg, workers=1)
+    apart = finetune_strategies(source, images, sets, ("pt", "mc", "ir_gi"), cfg, workers=2, log=lambda s: None)
+    assert list(here) == list(apart) == ["mc", "ir_gi"]
+    for strategy in here:
+        a, b = here[strategy].state_dict(), apart[strategy].state_dict()
+        moved = max(float((a[k] - v).abs().max()) for k, v in source.state_dict().items() if v.is_floating_point())
+        diff = max(float((a[k] - b[k]).abs().max()) for k in a if a[k].is_floating_point())
+        assert moved > 1e-3 and diff < 1e-2 * moved  # same run; thread count only reorders float sums
+        assert not apart[strategy].training
+    assert auto_workers(4, "cpu") == min(4, os.cpu_count()) and auto_workers(4, "cuda") == 1
 
 
 # --- pre-training end to end (simulator replaced by toy frames) -----------------------------------

@@ -27,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="BatchNorm statistics while fine-tuning: frozen (default; batch 4 of one room's frames is "
                         "one view's statistics) or train (updated per batch)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    p.add_argument("--train-workers", type=int, default=0, metavar="N",
+                   help="processes fine-tuning strategies side by side (default 0: one per strategy up to one "
+                   "per CPU core; 1 on cuda)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="run directory (report.json, report.md, figures)")
 
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, labels_topic=args.labels_topic,
         model=args.model, epochs=args.epochs, device=args.device, seed=args.seed,
-        freeze_batchnorm=args.batchnorm == "frozen",
+        freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers,
     )
     report = run_adapt(cfg)
     summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}

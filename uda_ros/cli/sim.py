@@ -2,6 +2,7 @@
 
     uda-ros sim --domain {source,target} --seed N [--frames N] [--sequences N] --out BAGDIR
                 [--pose-noise METRES DEGREES] [--pose-dropout F] [--scannet-layout] [--size WxH]
+                [--keep-current]
 
 With --sequences N > 1 the bags are BAGDIR/seq0 .. BAGDIR/seq{N-1} (other walks through the same
 room); otherwise BAGDIR is the bag. docs/SIM.md describes the scenes and the two domains.
@@ -56,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "label-filt/) inside each bag directory")
     parser.add_argument("--size", type=parse_size, default=(320, 240), metavar="WxH",
                         help="image size (default 320x240; intrinsics scale with it)")
+    parser.add_argument("--keep-current", action="store_true",
+                        help="keep a bag that this simulator version already wrote with the same settings "
+                        "(its sim.json); write it otherwise")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
         domain=args.domain, seed=args.seed, frames=args.frames, width=args.size[0], height=args.size[1],
         pose_noise_m=args.pose_noise[0], pose_noise_deg=args.pose_noise[1], pose_dropout=args.pose_dropout,
     )
-    paths = write_sim_bag(cfg, args.out, sequences=args.sequences, scannet_layout=args.scannet_layout, progress=True)
+    paths = write_sim_bag(cfg, args.out, sequences=args.sequences, scannet_layout=args.scannet_layout, progress=True,
+                          keep_current=args.keep_current)
     for path in paths:
         print(f"{path}: {cfg.frames} frames, {cfg.width}x{cfg.height}, {cfg.domain} seed {cfg.seed}")
     return 0

@@ -8,7 +8,6 @@ per strategy and every model is evaluated on the test frames.
 
 from __future__ import annotations
 
-import copy
 import itertools
 import time
 from collections.abc import Iterator
@@ -24,10 +23,10 @@ from uda_ros.errors import InputError
 from uda_ros.frames import Frame
 from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.topics import BagTopics
+from uda_ros.pipeline.parallel_finetune import finetune_strategies
 from uda_ros.pipeline.stages import (
     FinetuneConfig,
     evaluate_models,
-    finetune,
     label_sets_needed,
     make_refiners,
     pseudo_label_quality,
@@ -51,6 +50,7 @@ class AdaptConfig:
     batch_size: int = 4
     freeze_batchnorm: bool = True  # see TrainConfig.freeze_batchnorm
     device: str = "cpu"
+    train_workers: int = 0  # processes that fine-tune strategies side by side; 0 = auto_workers
     seed: int = 0
     adapt_fraction: float = 0.8
     grid_spacing: int = 32
@@ -66,6 +66,8 @@ class AdaptConfig:
             raise InputError(f"--voxel-size must be > 0, got {self.voxel_size}")
         if self.epochs < 1:
             raise InputError(f"--epochs must be >= 1, got {self.epochs}")
+        if self.train_workers < 0:
+            raise InputError(f"--train-workers must be >= 0, got {self.train_workers}")
 
 
 class Stopwatch:
@@ -167,9 +169,7 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device,
                            freeze_batchnorm=cfg.freeze_batchnorm)
     t0 = time.perf_counter()
-    for strategy in cfg.strategies:
-        if strategy != "pt":
-            models[strategy] = finetune(copy.deepcopy(source_model), images, sets, strategy, ftcfg)
+    models.update(finetune_strategies(source_model, images, sets, cfg.strategies, ftcfg, workers=cfg.train_workers))
     clock.add("train", t0)
     t0 = time.perf_counter()
     evaluation = evaluate_models({s: Predictor(m, device=cfg.device) for s, m in models.items()},

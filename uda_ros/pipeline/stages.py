@@ -83,7 +83,8 @@ def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndar
 
 
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
-             cfg: FinetuneConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print):
+             cfg: FinetuneConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print,
+             on_batch=None):
     """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
 
     labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`.
@@ -94,7 +95,8 @@ def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarr
     dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None))
     tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed,
                        freeze_batchnorm=cfg.freeze_batchnorm)
-    train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log)
+    train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log,
+          on_batch=on_batch)
     return model.eval()
 
 

@@ -9,6 +9,11 @@ from uda_ros.frames import CameraIntrinsics
 
 DOMAINS: tuple[str, ...] = ("source", "target")
 
+#: Bumped whenever the same SimConfig would give other frames, so that bags written by an older
+#: simulator are recognised as stale (`uda-ros sim --keep-current`). 2: window frames and sills
+#: return depth; only the panes do not.
+SIM_VERSION = 2
+
 #: ScanNet-like colour camera at the default 320x240 (ScanNet's 640x480 depth intrinsics halved).
 BASE_INTRINSICS = CameraIntrinsics(width=320, height=240, fx=288.0, fy=288.0, cx=159.5, cy=119.5)
 

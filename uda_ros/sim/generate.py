@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import collections
+import json
 import os
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from uda_ros.frames import Frame
 from uda_ros.io.atomic import atomic_path
 from uda_ros.sim import seeds
 from uda_ros.sim.appearance import STYLES, DomainStyle, MaterialSampler, MaterialTable
-from uda_ros.sim.config import SimConfig
+from uda_ros.sim.config import SIM_VERSION, SimConfig
 from uda_ros.sim.layout import Room, build_room, room_type_of
 from uda_ros.sim.primitives import SceneMesh, merge
 from uda_ros.sim.render import Clearance, Lights, Renderer
@@ -24,6 +25,7 @@ from uda_ros.sim.sensor import depth_measurement, rgb_measurement, scan_camera
 from uda_ros.sim.trajectory import camera_path, published_poses
 
 _WORKERS = 2
+PROVENANCE_FILE = "sim.json"  # beside metadata.yaml in every simulated bag directory
 
 
 @dataclass
@@ -107,7 +109,7 @@ def _frames(cfg: SimConfig, scene: SimScene) -> Iterator[Frame]:
         return Frame(
             stamp_ns=cfg.start_stamp_ns + i * period_ns,
             rgb=rgb_measurement(out.radiance, cam_style, cam, i, rng),
-            depth=depth_measurement(out.depth, out.cos_incidence, out.semantic, cfg, rng),
+            depth=depth_measurement(out.depth, out.cos_incidence, out.transparent, cfg, rng),
             intrinsics=cfg.intrinsics,
             pose=published[i],
             semantic_gt=out.semantic,
@@ -131,13 +133,26 @@ def iter_frames(cfg: SimConfig) -> Iterator[Frame]:
     return _frames(cfg, build_scene(cfg))
 
 
+def _provenance(cfg: SimConfig, scannet_layout: bool) -> dict:
+    return {"sim_version": SIM_VERSION, "config": asdict(cfg), "scannet_layout": scannet_layout}
+
+
+def _is_current(path: Path, provenance: dict) -> bool:
+    try:
+        return json.loads((path / PROVENANCE_FILE).read_text()) == provenance
+    except (OSError, ValueError):
+        return False
+
+
 def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int = 1, scannet_layout: bool = False,
-                  progress: bool = False) -> list[Path]:
+                  progress: bool = False, keep_current: bool = False) -> list[Path]:
     """Write one bag per sequence and return their paths.
 
     sequences == 1: the bag is out_dir itself (trajectory cfg.sequence). sequences > 1: bags
     out_dir/seq0 .. out_dir/seq{N-1} (trajectories 0 .. N-1 of the same room). With scannet_layout,
     every bag directory also holds the frames in ScanNet's exported layout (see write_scannet_frame).
+    Every bag directory gets a PROVENANCE_FILE (simulator version and config); with keep_current a
+    bag whose file matches is kept as it is instead of being written again.
     """
     from uda_ros.io.bag_writer import BagWriter
 
@@ -148,15 +163,18 @@ def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int 
         jobs = [(cfg, out_dir)]
     else:
         jobs = [(replace(cfg, sequence=k), out_dir / f"seq{k}") for k in range(sequences)]
+    jobs = [(c, p, _provenance(c, scannet_layout)) for c, p in jobs]
+    todo = [job for job in jobs if not (keep_current and _is_current(job[1], job[2]))]
+    if not todo:
+        return [p for _, p, _ in jobs]
     scene = build_scene(cfg)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.frames * len(jobs), unit="frame", desc=f"sim {cfg.domain} seed {cfg.seed}")
-    written = []
+        bar = tqdm(total=cfg.frames * len(todo), unit="frame", desc=f"sim {cfg.domain} seed {cfg.seed}")
     try:
-        for job_cfg, path in jobs:
+        for job_cfg, path, provenance in todo:
             with atomic_path(path) as tmp:
                 export = tmp.parent / "scannet"
                 with BagWriter(tmp) as writer:
@@ -169,11 +187,11 @@ def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int 
                 if scannet_layout:
                     for sub in sorted(export.iterdir()):
                         os.replace(sub, tmp / sub.name)
-            written.append(path)
+                (tmp / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=1) + "\n")
     finally:
         if bar is not None:
             bar.close()
-    return written
+    return [p for _, p, _ in jobs]
 
 
 def write_scannet_frame(root: Path, index: int, frame: Frame) -> None:

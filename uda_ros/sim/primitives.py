@@ -12,6 +12,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from uda_ros.constants import NYU40_ID
+
 
 @dataclass(frozen=True)
 class Part:
@@ -106,6 +108,7 @@ class SceneMesh:
     part_instance: np.ndarray  # (P,) uint16 instance id (1-based; 0 = none)
     part_class: np.ndarray  # (P,) uint8 NYU40 id
     part_material: np.ndarray  # (P,) int32 index into the scene's material table
+    part_transparent: np.ndarray  # (P,) bool window panes: the depth projector's pattern passes through
     part_center: np.ndarray  # (P, 3) float32 texture-frame origin (part centre)
     part_yaw: np.ndarray  # (P,) float32 texture-frame rotation about z
     part_size: np.ndarray  # (P, 3) float32 box extents (cylinders: bounding box)
@@ -116,7 +119,7 @@ class SceneMesh:
 def merge(objects: list[SceneObject], part_materials: list[list[int]], tex_seeds: np.ndarray) -> SceneMesh:
     """One mesh from placed objects; object k gets instance id k + 1, its parts the given materials."""
     verts, tris, tri_part = [], [], []
-    inst, cls, mat, center, yaw, size, panels = [], [], [], [], [], [], []
+    inst, cls, mat, transparent, center, yaw, size, panels = [], [], [], [], [], [], [], []
     n_verts = 0
     for k, (obj, mats) in enumerate(zip(objects, part_materials, strict=True)):
         for part, m in zip(obj.parts, mats, strict=True):
@@ -129,6 +132,7 @@ def merge(objects: list[SceneObject], part_materials: list[list[int]], tex_seeds
             inst.append(k + 1)
             cls.append(obj.cls)
             mat.append(m)
+            transparent.append(part.role == "glass" and obj.cls == NYU40_ID["window"])
             if part.shape == "box":
                 center.append(part.center)
                 size.append(part.size)
@@ -147,6 +151,7 @@ def merge(objects: list[SceneObject], part_materials: list[list[int]], tex_seeds
         part_instance=np.asarray(inst, dtype=np.uint16),
         part_class=np.asarray(cls, dtype=np.uint8),
         part_material=np.asarray(mat, dtype=np.int32),
+        part_transparent=np.asarray(transparent, dtype=bool),
         part_center=np.asarray(center, dtype=np.float32),
         part_yaw=np.asarray(yaw, dtype=np.float32),
         part_size=np.asarray(size, dtype=np.float32),

@@ -38,6 +38,7 @@ class RenderOutput:
     cos_incidence: np.ndarray  # (H, W) float32 |cos| of the angle between ray and surface normal
     semantic: np.ndarray  # (H, W) uint8 NYU40 ids
     instance: np.ndarray  # (H, W) uint16
+    transparent: np.ndarray  # (H, W) bool pixels that see a window pane
 
 
 def embree_scene(mesh: SceneMesh) -> o3d.t.geometry.RaycastingScene:
@@ -116,14 +117,17 @@ class Renderer:
 
         sem = self.mesh.part_class.take(part)
         inst = self.mesh.part_instance.take(part)
+        transparent = self.mesh.part_transparent.take(part)
         cos_inc = np.abs(dn) * inv_norm
         if not all_hit:
             radiance *= ok
             sem = sem * ok.astype(np.uint8)
             inst = inst * ok.astype(np.uint16)
             cos_inc *= ok
+            transparent &= ok
         rgb = np.ascontiguousarray(radiance.reshape(3, H, W).transpose(1, 2, 0))
-        return RenderOutput(rgb, t.reshape(H, W), cos_inc.reshape(H, W), sem.reshape(H, W), inst.reshape(H, W))
+        return RenderOutput(rgb, t.reshape(H, W), cos_inc.reshape(H, W), sem.reshape(H, W), inst.reshape(H, W),
+                            transparent.reshape(H, W))
 
     # --------------------------------------------------------------------------------------------
 

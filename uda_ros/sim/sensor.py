@@ -1,7 +1,7 @@
 """Sensor models: a structured-light depth camera and a consumer RGB camera.
 
 Depth (Kinect v1-like, as in ScanNet): z-dependent Gaussian noise with std a + b (z - 0.4)^2
-(Nguyen et al. 2012), no return at grazing incidence, on windows, below the minimum and beyond the
+(Nguyen et al. 2012), no return at grazing incidence, through window panes (their frames and sills do return), below the minimum and beyond the
 maximum range, isolated dropouts and small hole blobs, dropouts along depth edges, mm quantisation.
 
 RGB: residual white-balance cast, partial auto-exposure with slow drift, vignetting, slight blur,
@@ -16,7 +16,6 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from uda_ros.constants import NYU40_ID
 from uda_ros.sim.appearance import CameraStyle
 from uda_ros.sim.config import SimConfig
 
@@ -74,7 +73,7 @@ def rgb_measurement(radiance: np.ndarray, style: CameraStyle, cam: ScanCamera, f
     return np.clip(np.round(img * 255.0), 0, 255).astype(np.uint8)
 
 
-def depth_measurement(z: np.ndarray, cos_incidence: np.ndarray, semantic: np.ndarray, cfg: SimConfig,
+def depth_measurement(z: np.ndarray, cos_incidence: np.ndarray, transparent: np.ndarray, cfg: SimConfig,
                       rng: np.random.Generator) -> np.ndarray:
     """True z-depth (H, W) -> measured depth in metres (float32, mm steps, 0 = no measurement)."""
     h, w = z.shape
@@ -82,7 +81,7 @@ def depth_measurement(z: np.ndarray, cos_incidence: np.ndarray, semantic: np.nda
     meas = z + rng.standard_normal((h, w), dtype=np.float32) * sigma.astype(np.float32)
     hole = (z <= 0) | (z < cfg.depth_min_m) | (meas > cfg.depth_max_m)
     hole |= cos_incidence < np.cos(np.deg2rad(cfg.grazing_deg))
-    hole |= semantic == NYU40_ID["window"]
+    hole |= transparent
     hole |= rng.random((h, w), dtype=np.float32) < cfg.depth_dropout
     # Edges: the projector and the IR camera see the scene from 7.5 cm apart, so pixels on the far
     # side of a depth step are often unmeasured.

@@ -116,12 +116,14 @@ def train(
     model_name: str | None = None,
     meta: dict | None = None,
     log: Callable[[str], None] = print,
+    on_batch: Callable[[int], None] | None = None,
 ) -> TrainResult:
     """Train `model` in place on `dataset` items (normalised image (3, H, W), int64 labels (H, W)).
 
     With checkpoint_path, the model, optimiser and epoch are written there atomically after every
     epoch, and a run finding a checkpoint with training state there resumes from it. model_name
-    defaults to `model.model_name` (set by build_model). The model is left in eval mode.
+    defaults to `model.model_name` (set by build_model). on_batch(images) is called after every
+    optimiser step (progress of a caller that shows its own). The model is left in eval mode.
     """
     if len(dataset) < 2:
         raise InputError(f"training needs at least 2 labelled images, got {len(dataset)}")
@@ -177,6 +179,8 @@ def train(
             count += 1
             images += len(x)
             bar.set_postfix(loss=f"{total / count:.4f}")
+            if on_batch is not None:
+                on_batch(len(x))
         train_s += time.perf_counter() - t_epoch
         losses.append(total / count if count else float("nan"))
         log(f"epoch {epoch + 1}/{cfg.epochs}: loss {losses[-1]:.4f} ({time.perf_counter() - t_epoch:.0f} s)")

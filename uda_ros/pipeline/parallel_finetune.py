@@ -1,0 +1,97 @@
+"""Fine-tuning the strategies of one run side by side, one process per strategy.
+
+At batch 4, a DeepLabV3 on the CPU uses a second thread poorly: on the 2-core dev VM one 2-thread
+process trained 16.2 images/s, two 1-thread processes 19.7 together. So `uda-ros adapt` trains its
+strategies in worker processes that split the cores between them. A strategy's run is the one it
+would be in-process (same seeds, data order, steps); only the floating-point summation order
+follows the thread count.
+"""
+
+from __future__ import annotations
+
+import copy
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+import numpy as np
+from tqdm import tqdm
+
+from uda_ros.pipeline.stages import TRAINING_LABELS, FinetuneConfig, epochs_for, finetune
+
+#: State of one worker process, set once by _init_worker (the images are large; tasks stay small).
+_WORKER: dict = {}
+
+
+def auto_workers(n_strategies: int, device: str) -> int:
+    """One process per strategy up to one per core on the CPU; a GPU is shared better by one process."""
+    if device != "cpu":
+        return 1
+    return max(1, min(n_strategies, os.cpu_count() or 1))
+
+
+def _images_per_run(n_images: int, strategy: str, cfg: FinetuneConfig) -> int:
+    """Images one strategy's training steps through (DataLoader with drop_last)."""
+    n = n_images * len(TRAINING_LABELS[strategy])
+    batch = min(cfg.batch_size, n)
+    return (n // batch) * batch * epochs_for(strategy, cfg.epochs)
+
+
+def _init_worker(model, images, label_sets, cfg, threads, done, messages) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+    _WORKER.update(model=model, images=images, label_sets=label_sets, cfg=cfg, done=done, messages=messages)
+
+
+def _train_in_worker(strategy: str) -> dict:
+    w = _WORKER
+    done = w["done"]
+
+    def on_batch(n: int) -> None:
+        with done.get_lock():
+            done.value += n
+
+    model = finetune(copy.deepcopy(w["model"]), w["images"], w["label_sets"], strategy, w["cfg"], progress=False,
+                     log=lambda msg: w["messages"].put(f"{strategy}: {msg}"), on_batch=on_batch)
+    return {k: v.cpu() for k, v in model.state_dict().items()}
+
+
+def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapping[str, list[np.ndarray]],
+                        strategies: Sequence[str], cfg: FinetuneConfig, *, workers: int = 0,
+                        log: Callable[[str], None] = tqdm.write) -> dict:
+    """{strategy: fine-tuned copy of source_model, in eval mode} for every strategy but pt.
+
+    workers: processes to train in (0 = auto_workers); 1 trains one strategy after the other here.
+    """
+    todo = [s for s in strategies if s != "pt"]
+    workers = min(workers or auto_workers(len(todo), cfg.device), len(todo))
+    if workers <= 1:
+        return {s: finetune(copy.deepcopy(source_model), images, label_sets, s, cfg) for s in todo}
+
+    ctx = mp.get_context("spawn")  # fork would copy a process that already runs torch's thread pools
+    done, messages = ctx.Value("q", 0), ctx.SimpleQueue()
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    needed = {name for s in todo for name in TRAINING_LABELS[s]}
+    init = (source_model, images, {k: v for k, v in label_sets.items() if k in needed}, cfg, threads, done, messages)
+    total = sum(_images_per_run(len(images), s, cfg) for s in todo)
+    log(f"fine-tuning {', '.join(todo)} in {workers} processes of {threads} thread(s)")
+    models = {}
+    bar = tqdm(total=total, desc=f"train x{workers}", unit="img")
+    try:
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=init) as pool:
+            pending = {pool.submit(_train_in_worker, s): s for s in todo}
+            while pending:
+                finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                while not messages.empty():
+                    log(messages.get())
+                bar.update(done.value - bar.n)
+                for future in finished:
+                    strategy = pending.pop(future)
+                    model = copy.deepcopy(source_model)
+                    model.load_state_dict(future.result())
+                    models[strategy] = model.eval()
+    finally:
+        bar.close()
+    return {s: models[s] for s in todo}

@@ -15,9 +15,9 @@ from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.models.checkpoint import load_checkpoint
 from uda_ros.models.registry import DEFAULT_MODEL, INPUT_MEAN, INPUT_STD, build_model
-from uda_ros.train import pretrain as pretrain_module
 from uda_ros.pipeline.parallel_finetune import auto_workers, finetune_strategies
 from uda_ros.pipeline.stages import FinetuneConfig, epochs_for, strategy_dataset
+from uda_ros.train import pretrain as pretrain_module
 from uda_ros.train.datasets import LabeledImages, labeled_arrays
 from uda_ros.train.trainer import TrainConfig, train
 from uda_ros.train.transforms import (

@@ -8,7 +8,8 @@
 #
 # same:  one 300-frame walk, adapt on the first 80 %, test on the last 20 %.
 # cross: adapt on a 150-frame walk (seq0), test on a second 150-frame walk through the same room (seq1).
-# A run whose report.json exists is kept, so an interrupted invocation continues where it stopped.
+# A run whose report.json is newer than its bags' sim.json is kept, so an interrupted invocation
+# continues where it stopped, and a bag rewritten by a newer simulator is run again.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"
@@ -25,6 +26,11 @@ while [ $# -gt 0 ]; do
   esac
 done
 RUNS="$ROOT/runs/tables"
+fresh() {  # fresh REPORT BAG...: REPORT exists and is newer than every BAG's sim.json
+  local report="$1"; shift
+  [ -f "$report" ] || return 1
+  for b in "$@"; do [ "$report" -nt "$b/sim.json" ] || return 1; done
+}
 for protocol in $PROTOCOLS; do
   for voxel in $VOXELS; do
     name="${protocol}_$(awk "BEGIN { print $voxel * 100 }")cm"
@@ -32,16 +38,17 @@ for protocol in $PROTOCOLS; do
     for seed in $SEEDS; do
       case "$protocol" in
         same)
-          bag="$ROOT/bags/target_seed$seed"; test=()
+          bag="$ROOT/bags/target_seed$seed"; test=(); bags=("$bag")
           "$UDA" sim --domain target --seed "$seed" --frames 300 --out "$bag" --keep-current ;;
         cross)
           bag="$ROOT/bags/cross/target_seed$seed/seq0"; test=(--test-bag "$ROOT/bags/cross/target_seed$seed/seq1")
+          bags=("$bag" "$ROOT/bags/cross/target_seed$seed/seq1")
           "$UDA" sim --domain target --seed "$seed" --frames 150 --sequences 2 \
             --out "$ROOT/bags/cross/target_seed$seed" --keep-current ;;
         *) echo "paper_tables.sh: protocol must be same or cross, got $protocol" >&2; exit 2 ;;
       esac
       run="$RUNS/$name/target_seed$seed"
-      if [ ! -f "$run/report.json" ]; then
+      if ! fresh "$run/report.json" "${bags[@]}"; then
         echo "[paper_tables] $protocol, voxel $voxel m, room $seed -> $run"
         "$UDA" adapt "$bag" "${test[@]}" --voxel-size "$voxel" --epochs "$EPOCHS" --out "$run"
       fi

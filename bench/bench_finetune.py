@@ -4,7 +4,7 @@ against side by side in worker processes (uda_ros.pipeline.parallel_finetune), i
 Uses the default model and `--images` frames of a simulated target scan with their ground truth
 standing in for the pseudo-labels (throughput does not depend on the labels). Prints images/s and
 wall time of each way for `--epochs` epochs of `--strategies`, and what that means for a 300-frame
-`uda-ros adapt` (240 adapt images, 4 strategies x 10 epochs = 9,600 images).
+`uda-ros adapt` (240 adapt images, 4 strategies x 10 epochs = 9,600 images; IR_GI: 480 x 5).
 
     .venv/bin/python bench/bench_finetune.py [--images 96] [--epochs 1] [--strategies mc,ir_g] [--workers 0]
 """
@@ -16,12 +16,14 @@ import os
 import time
 
 from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
-from uda_ros.pipeline.parallel_finetune import auto_workers, finetune_strategies
+from uda_ros.constants import STRATEGIES
+from uda_ros.pipeline.parallel_finetune import auto_workers, finetune_strategies, images_trained
 from uda_ros.pipeline.stages import FinetuneConfig
 from uda_ros.sim.config import SimConfig
 from uda_ros.sim.generate import iter_frames
 
-ADAPT_IMAGES_300 = 240 * 4 * 10
+#: Images a 300-frame `uda-ros adapt` (240 adapt frames, every strategy, 10 epochs) trains on.
+ADAPT_IMAGES_300 = sum(images_trained(240, s, FinetuneConfig()) for s in STRATEGIES if s != "pt")
 
 
 def main() -> None:
@@ -40,7 +42,7 @@ def main() -> None:
     model, _ = load_checkpoint(default_checkpoint_path())
     cfg = FinetuneConfig(epochs=args.epochs)
     workers = args.workers or auto_workers(len(strategies), "cpu")
-    n_images = len(images) * args.epochs * len(strategies)  # IR_GI aside: one label set per strategy
+    n_images = sum(images_trained(len(images), s, cfg) for s in strategies)
     print(f"{os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.1f}; {args.images} images, "
           f"{args.epochs} epoch(s), strategies {', '.join(strategies)}")
     results = {}

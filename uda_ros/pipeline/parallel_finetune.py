@@ -31,8 +31,8 @@ def auto_workers(n_strategies: int, device: str) -> int:
     return max(1, min(n_strategies, os.cpu_count() or 1))
 
 
-def _images_per_run(n_images: int, strategy: str, cfg: FinetuneConfig) -> int:
-    """Images one strategy's training steps through (DataLoader with drop_last)."""
+def images_trained(n_images: int, strategy: str, cfg: FinetuneConfig) -> int:
+    """Images one strategy's fine-tuning on n_images frames steps through (DataLoader with drop_last)."""
     n = n_images * len(TRAINING_LABELS[strategy])
     batch = min(cfg.batch_size, n)
     return (n // batch) * batch * epochs_for(strategy, cfg.epochs)
@@ -68,14 +68,14 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
     todo = [s for s in strategies if s != "pt"]
     workers = min(workers or auto_workers(len(todo), cfg.device), len(todo))
     if workers <= 1:
-        return {s: finetune(copy.deepcopy(source_model), images, label_sets, s, cfg) for s in todo}
+        return {s: finetune(copy.deepcopy(source_model), images, label_sets, s, cfg, log=log) for s in todo}
 
     ctx = mp.get_context("spawn")  # fork would copy a process that already runs torch's thread pools
     done, messages = ctx.Value("q", 0), ctx.SimpleQueue()
     threads = max(1, (os.cpu_count() or 1) // workers)
     needed = {name for s in todo for name in TRAINING_LABELS[s]}
     init = (source_model, images, {k: v for k, v in label_sets.items() if k in needed}, cfg, threads, done, messages)
-    total = sum(_images_per_run(len(images), s, cfg) for s in todo)
+    total = sum(images_trained(len(images), s, cfg) for s in todo)
     log(f"fine-tuning {', '.join(todo)} in {workers} processes of {threads} thread(s)")
     models = {}
     bar = tqdm(total=total, desc=f"train x{workers}", unit="img")

@@ -1,8 +1,9 @@
 """Sensor models: a structured-light depth camera and a consumer RGB camera.
 
 Depth (Kinect v1-like, as in ScanNet): z-dependent Gaussian noise with std a + b (z - 0.4)^2
-(Nguyen et al. 2012), no return at grazing incidence, through window panes (their frames and sills do return), below the minimum and beyond the
-maximum range, isolated dropouts and small hole blobs, dropouts along depth edges, mm quantisation.
+(Nguyen et al. 2012), no return at grazing incidence, through window panes (their frames and sills
+do return), below the minimum and beyond the maximum range, isolated dropouts and small hole blobs,
+dropouts along depth edges, mm quantisation.
 
 RGB: residual white-balance cast, partial auto-exposure with slow drift, vignetting, slight blur,
 shot + read noise, saturation / contrast / gamma tone curve, 8-bit quantisation.

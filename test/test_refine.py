@@ -242,6 +242,27 @@ def test_geometric_box_prompt_covers_the_whole_instance(scene):
             assert recall >= 0.9, (cid, recall)
 
 
+def test_geometric_keeps_a_striped_rug_whole_whose_light_stripes_match_the_floor(scene):
+    rgb, depth, sem, inst = scene
+    rug = np.zeros(sem.shape, bool)
+    rug[205:236, 100:220] = True  # on the floor, nearer than both boxes; flat, so no depth edge
+    assert (sem[rug] == FLOOR).all()
+    striped = rgb.copy()
+    dark = rug & ((np.arange(sem.shape[1]) // 5) % 2 == 0)[None, :]  # 5 px dark, 5 px floor-coloured
+    striped[dark] = (10, 20, 35)
+    point = Prompts(points=np.array([[158.0, 220.0]]))  # on a floor-coloured stripe
+    assert rug[220, 158] and not dark[220, 158]
+
+    def mask(**cfg):
+        return make_segmenter("geometric", **cfg).segment(striped, point, depth=depth, intrinsics=INTRINSICS)[0]
+
+    m = mask()
+    assert (m & rug).sum() >= 0.8 * rug.sum()
+    assert (m & ~rug).sum() <= 0.2 * m.sum()  # the density window blurs the rug's outline by a few px
+    without = mask(texture_window=0)  # colour edges only: the light stripe is grown into the floor
+    assert (without & ~rug).sum() >= 0.5 * without.sum()
+
+
 def test_geometric_caches_the_oversegmentation_per_image(scene):
     rgb, depth, _, _ = scene
     seg = make_segmenter("geometric")

@@ -13,7 +13,13 @@ creases; coplanar things (a picture on a wall, a door) only by colour. The segme
      pixel edge, ``normal_step`` pixels away, differing by more than ``crease_deg``;
    - colour edges: Canny on the blurred Lab image;
    - missing depth: valid and invalid depth pixels never share a region (invalid ones are
-     segmented by colour alone).
+     segmented by colour alone);
+   - texture: where colour edges are dense (``texture_density`` of the pixels in a
+     ``texture_window`` square: stripes, speckle, prints, rows of books) the edges are the surface's
+     pattern, not instance borders. Such a zone is one surface to the colour cue: its border against
+     untextured pixels is a cut that nothing grows across, and inside it colour edges do not cut.
+     Without this a striped rug on a floor of its light stripes' colour came out as dark stripes
+     in a floor region, and the floor's mask painted half the rug as floor.
    Seeds are the connected sets of pixels that touch no cut and have a reliable normal (not within
    ``normal_step`` of an occlusion edge), at least ``min_region_frac`` of the image. They grow, one
    pixel ring per step, into the remaining pixels: first without crossing any cut, then across
@@ -63,6 +69,9 @@ class GeometricConfig:
     canny_high: float = 90.0
     blur_sigma: float = 1.0  # Gaussian blur before Canny and colour comparisons
     merge_color: float = 18.0  # max Lab distance of a grown pixel to its region's mean colour
+    texture_window: int = 13  # px, square window of the colour-edge density that marks textured surfaces (0 = off)
+    texture_density: float = 0.14  # fraction of Canny pixels in that window from which a surface is textured
+    texture_min_frac: float = 0.002  # textured zones below this image fraction are ignored
     min_region_frac: float = 0.0005  # regions below this image fraction are grown into neighbours
     grow_iterations: int = 24  # pixel rings a region may grow by, per growing phase
     box_inside: float = 0.9  # fraction of a region that must lie in the (grown) box to join the mask
@@ -300,6 +309,10 @@ def _oversegment(
         lab_img = cv2.GaussianBlur(lab_img, (0, 0), cfg.blur_sigma)
     lab8 = np.clip(np.stack([lab_img[..., 0] * 2.55, lab_img[..., 1] + 128, lab_img[..., 2] + 128], -1), 0, 255)
     edges = cv2.Canny(lab8.astype(np.uint8), cfg.canny_low, cfg.canny_high, L2gradient=True) > 0
+    textured = _texture_zones(edges, cfg)
+    edges &= ~textured
+    wall_h |= textured[:, 1:] != textured[:, :-1]
+    wall_v |= textured[1:, :] != textured[:-1, :]
 
     # --- seeds: pixels touching no cut at all, connected; the rest is grown from them.
     cut_h = wall_h | crease_h | edges[:, 1:] | edges[:, :-1]
@@ -317,8 +330,10 @@ def _oversegment(
     lab[small[lab]] = 0
 
     # --- growing: first within the cuts, then across creases and colour edges (never occlusions).
-    lab = _grow(lab, lab_img, n, n_ok, q, cut_h, cut_v, cfg)
-    lab = _grow(lab, lab_img, n, n_ok, q, wall_h, wall_v, cfg)
+    # A pattern's pixels are far from its mean colour: inside textured zones colour does not limit growth.
+    limit = np.where(textured, np.inf, cfg.merge_color).ravel()
+    lab = _grow(lab, lab_img, n, n_ok, q, cut_h, cut_v, cfg, color_limit=limit)
+    lab = _grow(lab, lab_img, n, n_ok, q, wall_h, wall_v, cfg, color_limit=limit)
 
     # --- leftovers form their own regions (colour edges and occlusion edges still separate them).
     left = lab == 0
@@ -338,6 +353,24 @@ def _oversegment(
     return _Regions(labels=lab, count=count, area=area, links=links)
 
 
+def _texture_zones(edges: np.ndarray, cfg: GeometricConfig) -> np.ndarray:
+    """(H, W) bool: pixels whose ``texture_window`` square holds at least ``texture_density`` Canny pixels.
+
+    A single straight edge fills 1/window of the square, so the density must stay above that
+    (0.077 at 13 px) for object borders not to read as texture; 0.14 was chosen on rooms 110-122.
+    """
+    h, w = edges.shape
+    if cfg.texture_window <= 0:
+        return np.zeros((h, w), dtype=bool)
+    k = cfg.texture_window
+    density = cv2.boxFilter(edges.astype(np.float32), -1, (k, k), borderType=cv2.BORDER_REFLECT)
+    zones = (density >= cfg.texture_density).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(zones, connectivity=4)
+    big = stats[:, cv2.CC_STAT_AREA] >= cfg.texture_min_frac * h * w
+    big[0] = False
+    return big[lab]
+
+
 def _grow(
     lab: np.ndarray,
     color: np.ndarray,
@@ -347,15 +380,16 @@ def _grow(
     wall_h: np.ndarray,
     wall_v: np.ndarray,
     cfg: GeometricConfig,
-    color_limit: float | None = None,
+    color_limit: float | np.ndarray | None = None,
 ) -> np.ndarray:
     """Give unlabelled pixels (0) to the most similar labelled 4-neighbour, repeatedly.
 
-    A pixel may join a region if its colour is within ``merge_color`` of the region's mean colour
-    (the mean, not the neighbour, so a chain of blurred edge pixels cannot walk across a colour
-    edge), its normal within ``crease_deg`` of the neighbour's, and no occlusion edge lies between.
+    A pixel may join a region if its colour is within ``merge_color`` (or its entry of a per-pixel
+    ``color_limit``) of the region's mean colour (the mean, not the neighbour, so a chain of blurred
+    edge pixels cannot walk across a colour edge), its normal within ``crease_deg`` of the
+    neighbour's, and no occlusion edge lies between.
     """
-    limit = cfg.merge_color if color_limit is None else color_limit
+    limit = np.broadcast_to(np.asarray(cfg.merge_color if color_limit is None else color_limit, float), lab.size)
     cos_t = np.cos(np.deg2rad(cfg.crease_deg))
     h, w = lab.shape
     flat = lab.ravel().copy()
@@ -388,7 +422,7 @@ def _grow(
             cdist = np.linalg.norm(col[todo] - mean[lj], axis=1)
             both = nok[todo] & nok[jj]
             ndot = np.einsum("ij,ij->i", nor[todo], nor[jj])
-            ok &= (cdist <= limit) & (~both | (ndot >= cos_t))
+            ok &= (cdist <= limit[todo]) & (~both | (ndot >= cos_t))
             score = cdist + np.where(both, (1.0 - ndot) * 100.0, 0.0) + np.abs(qq[todo] - qq[jj]) * 1000.0
             better = ok & (score < best)
             best[better] = score[better]

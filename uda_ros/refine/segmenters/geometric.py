@@ -357,7 +357,7 @@ def _texture_zones(edges: np.ndarray, cfg: GeometricConfig) -> np.ndarray:
     """(H, W) bool: pixels whose ``texture_window`` square holds at least ``texture_density`` Canny pixels.
 
     A single straight edge fills 1/window of the square, so the density must stay above that
-    (0.077 at 13 px) for object borders not to read as texture; 0.14 was chosen on rooms 110-122.
+    (0.077 at 13 px) for object borders not to read as texture; 0.14 was chosen on tuning rooms (docs/REFINEMENT.md).
     """
     h, w = edges.shape
     if cfg.texture_window <= 0:
@@ -365,7 +365,7 @@ def _texture_zones(edges: np.ndarray, cfg: GeometricConfig) -> np.ndarray:
     k = cfg.texture_window
     density = cv2.boxFilter(edges.astype(np.float32), -1, (k, k), borderType=cv2.BORDER_REFLECT)
     zones = (density >= cfg.texture_density).astype(np.uint8)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(zones, connectivity=4)
+    _, lab, stats, _ = cv2.connectedComponentsWithStats(zones, connectivity=4)
     big = stats[:, cv2.CC_STAT_AREA] >= cfg.texture_min_frac * h * w
     big[0] = False
     return big[lab]

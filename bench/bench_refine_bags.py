@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import fields
 
 import numpy as np
 
@@ -27,13 +26,13 @@ from uda_ros.refine.segmenters.geometric import GeometricConfig
 def parse_variant(text: str) -> tuple[str, dict]:
     """'name:key=value,key=value' -> (name, GeometricConfig overrides)."""
     name, _, spec = text.partition(":")
-    types = {f.name: f.type for f in fields(GeometricConfig)}
+    defaults = GeometricConfig()
     overrides = {}
     for item in filter(None, spec.split(",")):
         key, _, value = item.partition("=")
-        if key not in types:
+        if not hasattr(defaults, key):
             raise SystemExit(f"--variant {text}: GeometricConfig has no field {key!r}")
-        overrides[key] = int(value) if types[key] in (int, "int") else float(value)
+        overrides[key] = type(getattr(defaults, key))(value)
     return name, overrides
 
 
@@ -46,9 +45,7 @@ def room(bag: str, variants: list[tuple[str, dict]], adapt_fraction: float) -> t
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF
     from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
-    from uda_ros.pipeline.stages import pseudo_label_quality
-    from uda_ros.refine.refine import RefineConfig, refine_grid, refine_informed
-    from uda_ros.refine.segmenters import make_segmenter
+    from uda_ros.pipeline.stages import make_refiners, pseudo_label_quality
 
     torch.set_num_threads(1)
     frames = list(BagReader(bag))
@@ -60,13 +57,13 @@ def room(bag: str, variants: list[tuple[str, dict]], adapt_fraction: float) -> t
         tsdf.integrate_frame(f, y)
     renderer = LabelRenderer(tsdf)
     sets["Y^MC"] = [renderer.render(f.intrinsics, f.pose).labels for f in frames]
-    cfg = RefineConfig()
     for name, overrides in variants:
-        seg = make_segmenter("geometric", **overrides)
-        for strategy, fn in (("grid", refine_grid), ("informed", refine_informed)):
-            sets[f"{name} {strategy}"] = [
-                fn(f.rgb, y_mc, seg, cfg, depth=f.depth, intrinsics=f.intrinsics)
-                for f, y_mc in zip(frames, sets["Y^MC"])]
+        refiners = make_refiners(("ir_g", "ir_i"), "geometric", segmenter_options=overrides)
+        grid, informed = [], []
+        for f, y_mc in zip(frames, sets["Y^MC"]):  # both strategies of a frame share its over-segmentation
+            grid.append(refiners["ir_g"](f, y_mc))
+            informed.append(refiners["ir_i"](f, y_mc))
+        sets[f"{name} grid"], sets[f"{name} informed"] = grid, informed
     miou, per_class = pseudo_label_quality(sets, [f.semantic_gt for f in frames])
     return bag, miou, per_class
 

@@ -48,8 +48,12 @@ RefineFn = Callable[[Frame, np.ndarray], np.ndarray]
 
 
 def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_checkpoint: Path | None = None,
-                  device: str = "cpu", grid_spacing: int = 32, min_area_frac: float = 0.001) -> dict[str, RefineFn]:
-    """{"ir_g": fn(frame, y_mc) -> Y^IR, "ir_i": ...} for the requested refined label sets."""
+                  device: str = "cpu", grid_spacing: int = 32, min_area_frac: float = 0.001,
+                  segmenter_options: Mapping[str, object] | None = None) -> dict[str, RefineFn]:
+    """{"ir_g": fn(frame, y_mc) -> Y^IR, "ir_i": ...} for the requested refined label sets.
+
+    segmenter_options go to the segmenter's constructor (e.g. GeometricConfig fields).
+    """
     sets = [s for s in sets if s in REFINED_SETS]
     if not sets:
         return {}
@@ -57,6 +61,7 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
     from uda_ros.refine.segmenters import make_segmenter
 
     kwargs = {"checkpoint": sam_checkpoint, "device": device} if segmenter == "sam" else {}
+    kwargs.update(segmenter_options or {})
     seg = make_segmenter(segmenter, **kwargs)
     rcfg = RefineConfig(grid_spacing=grid_spacing, min_area_frac=min_area_frac)
     fns = {"grid": refine_grid, "informed": refine_informed}

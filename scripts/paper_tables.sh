@@ -4,22 +4,26 @@
 # (protocol, voxel size).
 #
 #   scripts/paper_tables.sh [--seeds "100 101 102"] [--voxels "0.05 0.03"] [--protocols "same cross"]
-#                           [--epochs 10] [--out docs/results/tables]
+#                           [--train-seeds "0"] [--epochs 10] [--out docs/results/tables]
 #
 # same:  one 300-frame walk, adapt on the first 80 %, test on the last 20 %.
 # cross: adapt on a 150-frame walk (seq0), test on a second 150-frame walk through the same room (seq1).
+# --seeds are the rooms; --train-seeds the fine-tuning seeds, one run per (room, training seed), which
+# `uda-ros table` averages per room (training seed 0 keeps the run directory it always had).
 # A run whose report.json is newer than its bags' sim.json is kept, so an interrupted invocation
 # continues where it stopped, and a bag rewritten by a newer simulator is run again.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"
 UDA="$ROOT/.venv/bin/uda-ros"
-SEEDS="100 101 102" VOXELS="0.05 0.03" PROTOCOLS="same cross" EPOCHS=10 OUT="$ROOT/docs/results/tables"
+SEEDS="100 101 102" VOXELS="0.05 0.03" PROTOCOLS="same cross" TRAIN_SEEDS="0" EPOCHS=10
+OUT="$ROOT/docs/results/tables"
 while [ $# -gt 0 ]; do
   case "$1" in
     --seeds) SEEDS="$2"; shift 2 ;;
     --voxels) VOXELS="$2"; shift 2 ;;
     --protocols) PROTOCOLS="$2"; shift 2 ;;
+    --train-seeds) TRAIN_SEEDS="$2"; shift 2 ;;
     --epochs) EPOCHS="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
     *) echo "paper_tables.sh: unknown option $1" >&2; exit 2 ;;
@@ -47,12 +51,15 @@ for protocol in $PROTOCOLS; do
             --out "$ROOT/bags/cross/target_seed$seed" --keep-current ;;
         *) echo "paper_tables.sh: protocol must be same or cross, got $protocol" >&2; exit 2 ;;
       esac
-      run="$RUNS/$name/target_seed$seed"
-      if ! fresh "$run/report.json" "${bags[@]}"; then
-        echo "[paper_tables] $protocol, voxel $voxel m, room $seed -> $run"
-        "$UDA" adapt "$bag" "${test[@]}" --voxel-size "$voxel" --epochs "$EPOCHS" --out "$run"
-      fi
-      dirs+=("$run")
+      for train_seed in $TRAIN_SEEDS; do
+        run="$RUNS/$name/target_seed$seed"
+        [ "$train_seed" = 0 ] || run="$RUNS/$name/train_seed$train_seed/target_seed$seed"
+        if ! fresh "$run/report.json" "${bags[@]}"; then
+          echo "[paper_tables] $protocol, voxel $voxel m, room $seed, training seed $train_seed -> $run"
+          "$UDA" adapt "$bag" "${test[@]}" --voxel-size "$voxel" --epochs "$EPOCHS" --seed "$train_seed" --out "$run"
+        fi
+        dirs+=("$run")
+      done
     done
     "$UDA" table "${dirs[@]}" --out "$OUT/$name"
   done

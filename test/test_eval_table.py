@@ -79,3 +79,36 @@ def test_figure_rows_round_trip_and_scene_grids(tmp_path):
     (b / "figure_rows.npz").write_bytes(b"not a zip")
     with pytest.raises(InputError, match="figure_rows"):
         load_figure_rows(b / "figure_rows.npz", "pseudo_labels")
+
+
+def _seeded_run(tmp_path, seed, name, adapted):
+    d = tmp_path / f"seed{seed}" / name
+    d.mkdir(parents=True)
+    (d / "report.json").write_text(json.dumps({"pseudo_labels": {"pt": 40.0, "mc": 42.0}, "adapted": adapted,
+                                               "config": {"seed": seed}}))
+    return d
+
+
+def test_training_seeds_of_a_scene_are_averaged_and_listed_per_seed(tmp_path):
+    runs = [_seeded_run(tmp_path, 0, "a", {"mc": 50.0, "ir_gi": 49.0}),
+            _seeded_run(tmp_path, 0, "b", {"mc": 30.0, "ir_gi": 30.0}),
+            _seeded_run(tmp_path, 1, "a", {"mc": 48.0, "ir_gi": 51.0}),
+            _seeded_run(tmp_path, 1, "b", {"mc": 32.0, "ir_gi": 31.0})]
+    adapted = markdown_table(load_runs(runs), "adapted")
+    assert "mean over 2 training seeds (0, 1)" in adapted
+    # scene a: mc (50+48)/2 = 49, ir_gi (49+51)/2 = 50 -> +2.0 %; one row per scene, not per run
+    assert "| a | 49.0 | **50.0** | +2.0% |" in adapted and adapted.count("| a |") == 1
+    assert "| **average** | 40.0 | **40.2** | +0.6% |" in adapted
+    # seed 0 alone: mc 40.0 beats ir_gi 39.5; the per-seed rows keep that visible
+    assert "| average, seed 0 | **40.0** | 39.5 | -1.2% |" in adapted
+    assert "| average, seed 1 | 40.0 | **41.0** | +2.5% |" in adapted
+    # a single-seed table has no per-seed rows
+    assert "seed" not in markdown_table(load_runs(runs[:2]), "adapted")
+
+
+def test_a_scene_given_twice_with_one_seed_is_refused(tmp_path):
+    a = _seeded_run(tmp_path, 0, "a", {"mc": 50.0})
+    (tmp_path / "copy").mkdir()
+    b = _seeded_run(tmp_path / "copy", 0, "a", {"mc": 51.0})
+    with pytest.raises(InputError, match="scene a with training seed 0 is already given by"):
+        markdown_table(load_runs([a, b]), "adapted")

@@ -1,8 +1,13 @@
 """Aggregate run reports into the layout of the paper's Tables I-III.
 
-One row per run (scene), columns PT, MC (with its change vs PT), IR_G, IR_I, IR_GI (each with its
+One row per scene, columns PT, MC (with its change vs PT), IR_G, IR_I, IR_GI (each with its
 change vs MC), best of each row in bold, and an average row. Changes are relative, in percent of
 the reference, as the paper reports them (+3.8% means IR is 1.038 x MC).
+
+Runs of one scene (same run-directory name) with different training seeds are averaged into that
+scene's row: fine-tuning noise moves a 3-scene average by a few tenths of a point, as much as the
+gaps between strategies, so one seed cannot rank them. The single-seed averages are printed below
+the average so the spread stays visible.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ class RunRow:
     name: str
     report: dict
     path: Path | None = None  # the run directory, where its figure_rows.npz lies
+    seeds: tuple[int | None, ...] = (None,)  # training seeds of the run(s) behind this row
 
 
 def load_runs(run_dirs: list[Path]) -> list[RunRow]:
@@ -39,22 +45,59 @@ def load_runs(run_dirs: list[Path]) -> list[RunRow]:
             raise InputError(f"{path}: not a valid report ({exc})") from None
         if not isinstance(report, dict) or not ({"pseudo_labels", "adapted"} & set(report)):
             raise InputError(f"{path}: holds neither pseudo_labels nor adapted results")
-        rows.append(RunRow(path.parent.name, report, path.parent))
+        seed = report.get("config", {}).get("seed")
+        rows.append(RunRow(path.parent.name, report, path.parent, (seed,)))
     return rows
+
+
+def merge_seeds(rows: list[RunRow]) -> list[RunRow]:
+    """One row per scene name, in first-seen order: each strategy's mean over that scene's runs."""
+    by_scene: dict[str, list[RunRow]] = {}
+    for r in rows:
+        runs = by_scene.setdefault(r.name, [])
+        if clash := next((o for o in runs if o.seeds == r.seeds), None):
+            seed = "no recorded training seed" if r.seeds == (None,) else f"training seed {r.seeds[0]}"
+            raise InputError(f"{r.path}: scene {r.name} with {seed} is already given by {clash.path}")
+        runs.append(r)
+    merged = []
+    for name, runs in by_scene.items():
+        report = {}
+        for section, strategies in SECTIONS.items():
+            means = {s: float(np.mean(v)) for s in strategies
+                     if (v := [r.report[section][s] for r in runs if s in r.report.get(section, {})])}
+            if means:
+                report[section] = means
+        merged.append(RunRow(name, report, runs[0].path, tuple(sd for r in runs for sd in r.seeds)))
+    return merged
+
+
+def seed_averages(rows: list[RunRow], section: str, strategies: list[str]) -> dict[int, np.ndarray]:
+    """Per training seed that every scene was run with: the average over scenes of that seed's runs."""
+    scenes = list(dict.fromkeys(r.name for r in rows))
+    out = {}
+    for seed in sorted({sd for r in rows for sd in r.seeds if sd is not None}):
+        runs = [r for r in rows if r.seeds == (seed,)]
+        if len(scenes) > 0 and sorted(r.name for r in runs) == sorted(scenes):
+            _, values = section_matrix(runs, section, strategies)
+            out[seed] = np.nanmean(values, axis=0)
+    return out
 
 
 def _rel(value: float, ref: float) -> float:
     return (value / ref - 1.0) * 100.0 if ref else float("nan")
 
 
-def section_matrix(rows: list[RunRow], section: str) -> tuple[list[str], np.ndarray]:
-    """(strategies present in any run, values[run, strategy] with NaN where absent)."""
-    present = [s for s in SECTIONS[section] if any(s in r.report.get(section, {}) for r in rows)]
+def section_matrix(rows: list[RunRow], section: str,
+                   strategies: list[str] | None = None) -> tuple[list[str], np.ndarray]:
+    """(strategies present in any run, or those given; values[run, strategy] with NaN where absent)."""
+    present = strategies if strategies is not None else [
+        s for s in SECTIONS[section] if any(s in r.report.get(section, {}) for r in rows)]
     values = np.array([[r.report.get(section, {}).get(s, np.nan) for s in present] for r in rows], dtype=float)
     return present, values.reshape(len(rows), len(present))
 
 
-def markdown_table(rows: list[RunRow], section: str) -> str:
+def markdown_table(runs: list[RunRow], section: str) -> str:
+    rows = merge_seeds(runs)
     strategies, values = section_matrix(rows, section)
     if not strategies:
         return ""
@@ -67,7 +110,16 @@ def markdown_table(rows: list[RunRow], section: str) -> str:
             header.append("Δ vs MC")
     names = [r.name for r in rows] + ["**average**"]
     matrix = np.vstack([values, np.nanmean(values, axis=0, keepdims=True)]) if len(rows) else values
-    lines = [f"### {TITLES[section]}", "", "| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
+    lines = [f"### {TITLES[section]}", ""]
+    if any(len(r.seeds) > 1 for r in rows):
+        per_seed = seed_averages(runs, section, strategies)
+        names += [f"average, seed {sd}" for sd in per_seed]
+        matrix = np.vstack([matrix, *per_seed.values()])
+        counts = sorted({len(r.seeds) for r in rows})
+        lines += [f"Each scene: the mean over {'/'.join(map(str, counts))} training seeds "
+                  f"({', '.join(map(str, sorted({sd for r in rows for sd in r.seeds if sd is not None})))}). "
+                  "Rows \"average, seed k\" are the single-seed averages.", ""]
+    lines += ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
     for name, vals in zip(names, matrix, strict=True):
         by = dict(zip(strategies, vals, strict=True))
         best = np.nanmax(vals) if np.any(np.isfinite(vals)) else np.nan
@@ -102,12 +154,13 @@ def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
                       row_titles=[name for name, _ in picked])
 
 
-def write_table(rows: list[RunRow], out: Path | None) -> str:
+def write_table(runs: list[RunRow], out: Path | None) -> str:
     """The Markdown tables; with `out`, also table.md, one grouped-bar plot per section and the scene grids."""
     from uda_ros.eval.figures import strategy_bars
     from uda_ros.eval.report import write_text
 
-    text = "\n".join(t for t in (markdown_table(rows, s) for s in SECTIONS) if t)
+    text = "\n".join(t for t in (markdown_table(runs, s) for s in SECTIONS) if t)
+    rows = merge_seeds(runs)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         pictures = []

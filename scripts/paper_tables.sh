@@ -10,8 +10,10 @@
 # cross: adapt on a 150-frame walk (seq0), test on a second 150-frame walk through the same room (seq1).
 # --seeds are the rooms; --train-seeds the fine-tuning seeds, one run per (room, training seed), which
 # `uda-ros table` averages per room (training seed 0 keeps the run directory it always had).
-# A run whose report.json is newer than its bags' sim.json is kept, so an interrupted invocation
-# continues where it stopped, and a bag rewritten by a newer simulator is run again.
+# A run whose report.json has this voxel size, epoch count and training seed and is newer than its
+# bags' sim.json is kept, so an interrupted invocation continues where it stopped, and a bag
+# rewritten by a newer simulator, or another --epochs, is run again. A change of code is not
+# detected: move the old runs/tables aside.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"
@@ -30,9 +32,16 @@ while [ $# -gt 0 ]; do
   esac
 done
 RUNS="$ROOT/runs/tables"
-fresh() {  # fresh REPORT BAG...: REPORT exists and is newer than every BAG's sim.json
-  local report="$1"; shift
+fresh() {  # fresh REPORT VOXEL SEED BAG...: REPORT exists, was run with this voxel size, EPOCHS and
+           # training SEED, and is newer than every BAG's sim.json
+  local report="$1" voxel="$2" train_seed="$3"; shift 3
   [ -f "$report" ] || return 1
+  "$ROOT/.venv/bin/python" - "$report" "$voxel" "$EPOCHS" "$train_seed" <<'PY' || return 1
+import json, sys
+c = json.load(open(sys.argv[1])).get("config", {})
+same = (float(c.get("voxel_size", -1)), c.get("epochs"), c.get("seed")) == (float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]))
+sys.exit(0 if same else 1)
+PY
   for b in "$@"; do [ "$report" -nt "$b/sim.json" ] || return 1; done
 }
 for protocol in $PROTOCOLS; do
@@ -54,7 +63,7 @@ for protocol in $PROTOCOLS; do
       for train_seed in $TRAIN_SEEDS; do
         run="$RUNS/$name/target_seed$seed"
         [ "$train_seed" = 0 ] || run="$RUNS/$name/train_seed$train_seed/target_seed$seed"
-        if ! fresh "$run/report.json" "${bags[@]}"; then
+        if ! fresh "$run/report.json" "$voxel" "$train_seed" "${bags[@]}"; then
           echo "[paper_tables] $protocol, voxel $voxel m, room $seed, training seed $train_seed -> $run"
           "$UDA" adapt "$bag" "${test[@]}" --voxel-size "$voxel" --epochs "$EPOCHS" --seed "$train_seed" --out "$run"
         fi

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 
 import numpy as np
 import pytest
@@ -269,3 +270,15 @@ def test_cli_seed_and_size_parsing():
             parse_seeds(bad)
     with pytest.raises(InputError, match="WIDTHxHEIGHT"):
         parse_size("320")
+
+
+def test_a_failing_strategy_stops_the_other_workers_at_once():
+    images, labels = _toy_set(8)
+    sets = {"mc": labels, "ir_g": [lab[:-1] for lab in labels]}  # one row short: ir_g fails on its first batch
+    t0 = time.monotonic()
+    with pytest.raises(ValueError, match=r"expected uint8 \(48, 64\)"):
+        finetune_strategies(_fresh_model().eval(), images, sets, ("mc", "ir_g"), FinetuneConfig(epochs=300),
+                            workers=2, log=lambda s: None)
+    # mc's 300 epochs take minutes here (about 3 min on the 2-core VM); waiting for them is the bug.
+    # Start-up of the two spawned workers and the failure take seconds.
+    assert time.monotonic() - t0 < 60

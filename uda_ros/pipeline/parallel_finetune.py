@@ -38,11 +38,12 @@ def images_trained(n_images: int, strategy: str, cfg: FinetuneConfig) -> int:
     return (n // batch) * batch * epochs_for(strategy, cfg.epochs)
 
 
-def _init_worker(model, images, label_sets, cfg, threads, done, messages) -> None:
+def _init_worker(model, images, label_sets, cfg, threads, done, stop, messages) -> None:
     import torch
 
     torch.set_num_threads(threads)
-    _WORKER.update(model=model, images=images, label_sets=label_sets, cfg=cfg, done=done, messages=messages)
+    _WORKER.update(model=model, images=images, label_sets=label_sets, cfg=cfg, done=done, stop=stop,
+                   messages=messages)
 
 
 def _train_in_worker(strategy: str) -> dict:
@@ -52,6 +53,8 @@ def _train_in_worker(strategy: str) -> dict:
     def on_batch(n: int) -> None:
         with done.get_lock():
             done.value += n
+        if w["stop"].value:
+            raise RuntimeError(f"{strategy}: stopped, another strategy failed")
 
     model = finetune(copy.deepcopy(w["model"]), w["images"], w["label_sets"], strategy, w["cfg"], progress=False,
                      log=lambda msg: w["messages"].put(f"{strategy}: {msg}"), on_batch=on_batch)
@@ -71,10 +74,11 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
         return {s: finetune(copy.deepcopy(source_model), images, label_sets, s, cfg, log=log) for s in todo}
 
     ctx = mp.get_context("spawn")  # fork would copy a process that already runs torch's thread pools
-    done, messages = ctx.Value("q", 0), ctx.SimpleQueue()
+    done, stop, messages = ctx.Value("q", 0), ctx.Value("b", 0), ctx.SimpleQueue()
     threads = max(1, (os.cpu_count() or 1) // workers)
     needed = {name for s in todo for name in TRAINING_LABELS[s]}
-    init = (source_model, images, {k: v for k, v in label_sets.items() if k in needed}, cfg, threads, done, messages)
+    init = (source_model, images, {k: v for k, v in label_sets.items() if k in needed}, cfg, threads, done, stop,
+            messages)
     total = sum(images_trained(len(images), s, cfg) for s in todo)
     log(f"fine-tuning {', '.join(todo)} in {workers} processes of {threads} thread(s)")
     models = {}
@@ -82,16 +86,23 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
     try:
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=init) as pool:
             pending = {pool.submit(_train_in_worker, s): s for s in todo}
-            while pending:
-                finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                while not messages.empty():
-                    log(messages.get())
-                bar.update(done.value - bar.n)
-                for future in finished:
-                    strategy = pending.pop(future)
-                    model = copy.deepcopy(source_model)
-                    model.load_state_dict(future.result())
-                    models[strategy] = model.eval()
+            try:
+                while pending:
+                    finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                    while not messages.empty():
+                        log(messages.get())
+                    bar.update(done.value - bar.n)
+                    for future in finished:
+                        strategy = pending.pop(future)
+                        model = copy.deepcopy(source_model)
+                        model.load_state_dict(future.result())
+                        models[strategy] = model.eval()
+            except BaseException:
+                # The run is lost: the other strategies stop at their next batch instead of the pool's
+                # exit waiting minutes for them, and those not started are dropped.
+                stop.value = 1
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     finally:
         bar.close()
     return {s: models[s] for s in todo}

@@ -26,6 +26,8 @@ def test_table_layout_average_and_relative_deltas(tmp_path):
     assert "| scene_a | 40.0 | 50.0 | +25.0% | **55.0** | +10.0% | 52.0 | +4.0% |" in pseudo
     # average row: mc 45, ir_g 46.5 -> +3.3%, ir_i 48 -> +6.7% (best)
     assert "| **average** | 35.0 | 45.0 | +28.6% | 46.5 | +3.3% | **48.0** | +6.7% |" in pseudo
+    # ir_g - mc per scene: +5, -2 -> mean +1.5, standard error 3.5
+    assert "scene by scene" in pseudo and "IR_G +1.50 ± 3.50 (above MC in 1 of 2)" in pseudo
     adapted = markdown_table(rows, "adapted")
     assert "IR_GI" in adapted and "| scene_b | 30.0 | 32.0 | +6.7% | 33.0 | +3.1% | 31.0 | -3.1% | **36.0** | +12.5% |" in adapted
     text = write_table(rows, tmp_path / "table")
@@ -95,13 +97,15 @@ def test_training_seeds_of_a_scene_are_averaged_and_listed_per_seed(tmp_path):
             _seeded_run(tmp_path, 1, "a", {"mc": 48.0, "ir_gi": 51.0}),
             _seeded_run(tmp_path, 1, "b", {"mc": 32.0, "ir_gi": 31.0})]
     adapted = markdown_table(load_runs(runs), "adapted")
-    assert "mean over 2 training seeds (0, 1)" in adapted
+    assert "mean of its runs, 2 a scene, with training seeds 0, 1." in adapted
     # scene a: mc (50+48)/2 = 49, ir_gi (49+51)/2 = 50 -> +2.0 %; one row per scene, not per run
     assert "| a | 49.0 | **50.0** | +2.0% |" in adapted and adapted.count("| a |") == 1
     assert "| **average** | 40.0 | **40.2** | +0.6% |" in adapted
     # seed 0 alone: mc 40.0 beats ir_gi 39.5; the per-seed rows keep that visible
     assert "| average, seed 0 | **40.0** | 39.5 | -1.2% |" in adapted
     assert "| average, seed 1 | 40.0 | **41.0** | +2.5% |" in adapted
+    # run by run: ir_gi - mc = -1, 0, +3, -1 -> mean +0.25, standard error 0.95, above in 1 of 4
+    assert "IR_GI +0.25 ± 0.95 (above MC in 1 of 4)" in adapted
     # a single-seed table has no per-seed rows
     assert "seed" not in markdown_table(load_runs(runs[:2]), "adapted")
 

@@ -87,6 +87,25 @@ def _rel(value: float, ref: float) -> float:
     return (value / ref - 1.0) * 100.0 if ref else float("nan")
 
 
+def paired_deltas(rows: list[RunRow], section: str, unit: str) -> str:
+    """Each strategy minus MC row by row (`unit`: what a row is), in points: mean ± standard error and
+    in how many rows it is above MC. Empty without MC or with fewer than two rows."""
+    strategies, values = section_matrix(rows, section)
+    if "mc" not in strategies:
+        return ""
+    mc = values[:, strategies.index("mc")]
+    parts = []
+    for i, s in enumerate(strategies):
+        d = values[:, i] - mc
+        d = d[np.isfinite(d)]
+        if s in ("pt", "mc") or len(d) < 2:
+            continue
+        parts.append(f"{s.upper()} {d.mean():+.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f} "
+                     f"(above MC in {int((d > 0).sum())} of {len(d)})")
+    return (f"Against MC, {unit} by {unit}, in points (mean ± standard error over the {unit}s): "
+            + "; ".join(parts) + ".\n" if parts else "")
+
+
 def section_matrix(rows: list[RunRow], section: str,
                    strategies: list[str] | None = None) -> tuple[list[str], np.ndarray]:
     """(strategies present in any run, or those given; values[run, strategy] with NaN where absent)."""
@@ -116,8 +135,9 @@ def markdown_table(runs: list[RunRow], section: str) -> str:
         names += [f"average, seed {sd}" for sd in per_seed]
         matrix = np.vstack([matrix, *per_seed.values()])
         counts = sorted({len(r.seeds) for r in rows})
-        lines += [f"Each scene: the mean over {'/'.join(map(str, counts))} training seeds "
-                  f"({', '.join(map(str, sorted({sd for r in rows for sd in r.seeds if sd is not None})))}). "
+        seeds = ", ".join(map(str, sorted({sd for r in rows for sd in r.seeds if sd is not None})))
+        runs_each = str(counts[0]) if len(counts) == 1 else f"{counts[0]} to {counts[-1]}"
+        lines += [f"Each scene: the mean of its runs, {runs_each} a scene, with training seeds {seeds}. "
                   "Rows \"average, seed k\" are the single-seed averages.", ""]
     lines += ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
     for name, vals in zip(names, matrix, strict=True):
@@ -132,7 +152,9 @@ def markdown_table(runs: list[RunRow], section: str) -> str:
                 d = _rel(v, by[ref])
                 cells.append("–" if not np.isfinite(d) else f"{d:+.1f}%")
         lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    # Pseudo-labels do not depend on the training seed: one pair per scene, not per run.
+    deltas = paired_deltas(runs, section, "run") if section == "adapted" else paired_deltas(rows, section, "scene")
+    return "\n".join(lines) + "\n" + (f"\n{deltas}" if deltas else "")
 
 
 #: Scene grids in the manner of the paper's Figure 1 (pseudo-labels) and Figure 4 (adapted models).

@@ -6,7 +6,7 @@ import pytest
 from uda_ros.errors import InputError
 from uda_ros.eval.figure_rows import load_figure_rows, save_figure_rows
 from uda_ros.eval.report import render_markdown
-from uda_ros.eval.table import load_runs, markdown_table, write_table
+from uda_ros.eval.table import load_runs, markdown_table, seed_spread, write_table
 
 
 def _run(tmp_path, name, pseudo, adapted):
@@ -106,6 +106,11 @@ def test_training_seeds_of_a_scene_are_averaged_and_listed_per_seed(tmp_path):
     assert "| average, seed 1 | 40.0 | **41.0** | +2.5% |" in adapted
     # run by run: ir_gi - mc = -1, 0, +3, -1 -> mean +0.25, standard error 0.95, above in 1 of 4
     assert "IR_GI +0.25 ± 0.95 (above MC in 1 of 4)" in adapted
+    # the bars carry the spread over seeds: scene a's mc 50, 48 -> std 1.41; the average's ir_gi 39.5, 41 -> 1.06
+    spread = seed_spread(load_runs(runs), "adapted", ["mc", "ir_gi"])
+    assert spread["a"]["mc"] == pytest.approx(2 ** 0.5) and spread["average"]["ir_gi"] == pytest.approx(1.5 / 2 ** 0.5)
+    write_table(load_runs(runs), tmp_path / "table")
+    assert (tmp_path / "table" / "adapted.png").stat().st_size > 1000
     # a single-seed table has no per-seed rows
     assert "seed" not in markdown_table(load_runs(runs[:2]), "adapted")
 

@@ -61,8 +61,9 @@ def label_grid(rows: Sequence[Mapping[str, np.ndarray]], path: str | Path, *, ti
 
 
 def strategy_bars(groups: Mapping[str, Mapping[str, float]], path: str | Path, *, ylabel: str = "mIoU %",
-                  title: str | None = None) -> Path:
-    """Grouped bars: one group per key of `groups` (e.g. a scene), one bar per strategy."""
+                  title: str | None = None, errors: Mapping[str, Mapping[str, float]] | None = None) -> Path:
+    """Grouped bars: one group per key of `groups` (e.g. a scene), one bar per strategy; `errors`
+    (same keys, where known) draws ± error bars, e.g. the spread over training seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,7 +76,9 @@ def strategy_bars(groups: Mapping[str, Mapping[str, float]], path: str | Path, *
     fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(names) * max(1, len(strategies)) * 0.35 + 2), 3.2))
     for i, s in enumerate(strategies):
         vals = [groups[n].get(s, np.nan) for n in names]
-        bars = ax.bar(x + (i - (len(strategies) - 1) / 2) * width, vals, width, label=s.upper())
+        err = None if errors is None else [errors.get(n, {}).get(s, 0.0) for n in names]
+        bars = ax.bar(x + (i - (len(strategies) - 1) / 2) * width, vals, width, label=s.upper(), yerr=err,
+                      error_kw={"elinewidth": 0.8, "capsize": 2})
         ax.bar_label(bars, fmt="%.1f", fontsize=6, padding=1)
     ax.set_xticks(x, names)
     ax.set_ylabel(ylabel)

@@ -106,6 +106,19 @@ def paired_deltas(rows: list[RunRow], section: str, unit: str) -> str:
             + "; ".join(parts) + ".\n" if parts else "")
 
 
+def seed_spread(runs: list[RunRow], section: str, strategies: list[str]) -> dict[str, dict[str, float]]:
+    """Standard deviation over training seeds: of each scene's runs, and ("average") of the single-seed averages."""
+    spread = {}
+    for name in dict.fromkeys(r.name for r in runs):
+        _, values = section_matrix([r for r in runs if r.name == name], section, strategies)
+        if len(values) > 1:
+            spread[name] = dict(zip(strategies, np.nanstd(values, axis=0, ddof=1).tolist(), strict=True))
+    if len(per_seed := seed_averages(runs, section, strategies)) > 1:
+        spread["average"] = dict(zip(strategies, np.std(list(per_seed.values()), axis=0, ddof=1).tolist(),
+                                     strict=True))
+    return spread
+
+
 def section_matrix(rows: list[RunRow], section: str,
                    strategies: list[str] | None = None) -> tuple[list[str], np.ndarray]:
     """(strategies present in any run, or those given; values[run, strategy] with NaN where absent)."""
@@ -193,7 +206,9 @@ def write_table(runs: list[RunRow], out: Path | None) -> str:
             groups = {r.name: {s: float(v) for s, v in zip(strategies, vals, strict=True) if np.isfinite(v)}
                       for r, vals in zip(rows, values, strict=True)}
             groups["average"] = {s: float(v) for s, v in zip(strategies, np.nanmean(values, axis=0), strict=True)}
-            pictures.append(strategy_bars(groups, out / f"{section}.png", title=TITLES[section]).name)
+            errors = seed_spread(runs, section, strategies) if any(len(r.seeds) > 1 for r in rows) else None
+            title = TITLES[section] + (" ± std over training seeds" if errors else "")
+            pictures.append(strategy_bars(groups, out / f"{section}.png", title=title, errors=errors).name)
         for group in SCENE_GRIDS:
             if (grid := scene_grid(rows, group, out / f"scenes_{group}.png")) is not None:
                 pictures.append(grid.name)

@@ -77,7 +77,7 @@ def seed_averages(rows: list[RunRow], section: str, strategies: list[str]) -> di
     out = {}
     for seed in sorted({sd for r in rows for sd in r.seeds if sd is not None}):
         runs = [r for r in rows if r.seeds == (seed,)]
-        if len(scenes) > 0 and sorted(r.name for r in runs) == sorted(scenes):
+        if sorted(r.name for r in runs) == sorted(scenes):
             _, values = section_matrix(runs, section, strategies)
             out[seed] = np.nanmean(values, axis=0)
     return out

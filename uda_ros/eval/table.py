@@ -50,17 +50,22 @@ def load_runs(run_dirs: list[Path]) -> list[RunRow]:
     return rows
 
 
-def merge_seeds(rows: list[RunRow]) -> list[RunRow]:
-    """One row per scene name, in first-seen order: each strategy's mean over that scene's runs."""
-    by_scene: dict[str, list[RunRow]] = {}
+def by_scene(rows: list[RunRow]) -> dict[str, list[RunRow]]:
+    """Runs grouped by scene name, in first-seen order; a scene given twice with one seed is refused."""
+    groups: dict[str, list[RunRow]] = {}
     for r in rows:
-        runs = by_scene.setdefault(r.name, [])
+        runs = groups.setdefault(r.name, [])
         if clash := next((o for o in runs if o.seeds == r.seeds), None):
             seed = "no recorded training seed" if r.seeds == (None,) else f"training seed {r.seeds[0]}"
             raise InputError(f"{r.path}: scene {r.name} with {seed} is already given by {clash.path}")
         runs.append(r)
+    return groups
+
+
+def merge_seeds(rows: list[RunRow]) -> list[RunRow]:
+    """One row per scene name, in first-seen order: each strategy's mean over that scene's runs."""
     merged = []
-    for name, runs in by_scene.items():
+    for name, runs in by_scene(rows).items():
         report = {}
         for section, strategies in SECTIONS.items():
             means = {s: float(np.mean(v)) for s in strategies
@@ -73,7 +78,7 @@ def merge_seeds(rows: list[RunRow]) -> list[RunRow]:
 
 def seed_averages(rows: list[RunRow], section: str, strategies: list[str]) -> dict[int, np.ndarray]:
     """Per training seed that every scene was run with: the average over scenes of that seed's runs."""
-    scenes = list(dict.fromkeys(r.name for r in rows))
+    scenes = list(by_scene(rows))
     out = {}
     for seed in sorted({sd for r in rows for sd in r.seeds if sd is not None}):
         runs = [r for r in rows if r.seeds == (seed,)]
@@ -96,9 +101,11 @@ def paired_deltas(rows: list[RunRow], section: str, unit: str) -> str:
     mc = values[:, strategies.index("mc")]
     parts = []
     for i, s in enumerate(strategies):
+        if s in ("pt", "mc"):
+            continue
         d = values[:, i] - mc
         d = d[np.isfinite(d)]
-        if s in ("pt", "mc") or len(d) < 2:
+        if len(d) < 2:
             continue
         parts.append(f"{s.upper()} {d.mean():+.2f} ± {d.std(ddof=1) / np.sqrt(len(d)):.2f} "
                      f"(above MC in {int((d > 0).sum())} of {len(d)})")
@@ -109,8 +116,8 @@ def paired_deltas(rows: list[RunRow], section: str, unit: str) -> str:
 def seed_spread(runs: list[RunRow], section: str, strategies: list[str]) -> dict[str, dict[str, float]]:
     """Standard deviation over training seeds: of each scene's runs, and ("average") of the single-seed averages."""
     spread = {}
-    for name in dict.fromkeys(r.name for r in runs):
-        _, values = section_matrix([r for r in runs if r.name == name], section, strategies)
+    for name, scene_runs in by_scene(runs).items():
+        _, values = section_matrix(scene_runs, section, strategies)
         if len(values) > 1:
             spread[name] = dict(zip(strategies, np.nanstd(values, axis=0, ddof=1).tolist(), strict=True))
     if len(per_seed := seed_averages(runs, section, strategies)) > 1:
@@ -206,7 +213,7 @@ def write_table(runs: list[RunRow], out: Path | None) -> str:
             groups = {r.name: {s: float(v) for s, v in zip(strategies, vals, strict=True) if np.isfinite(v)}
                       for r, vals in zip(rows, values, strict=True)}
             groups["average"] = {s: float(v) for s, v in zip(strategies, np.nanmean(values, axis=0), strict=True)}
-            errors = seed_spread(runs, section, strategies) if any(len(r.seeds) > 1 for r in rows) else None
+            errors = seed_spread(runs, section, strategies) or None  # empty: one run a scene
             title = TITLES[section] + (" ± std over training seeds" if errors else "")
             pictures.append(strategy_bars(groups, out / f"{section}.png", title=title, errors=errors).name)
         for group in SCENE_GRIDS:

@@ -57,6 +57,10 @@ source "$ROOT/scripts/ros_env.sh"
 export PYTHONUNBUFFERED=1
 mkdir -p "$RUN/logs"
 RUN="$(cd "$RUN" && pwd)"
+# The mark of a run directory of this project (uda_ros/io/outputs.py), written before any node starts, so
+# `uda-ros adapt --out` may later replace this directory even when the run stops before its report.
+[ -f "$RUN/.uda_ros_run" ] || { printf '{"written_by": "uda_ros", "kind": "run", "command": "run_graph.sh"}\n' \
+  > "$RUN/.uda_ros_run.tmp" && mv -f "$RUN/.uda_ros_run.tmp" "$RUN/.uda_ros_run"; }
 rm -f "$RUN/report.json" "$RUN/report.md" "$RUN/failed.json"
 echo "[run_graph] bag $BAG -> $RUN (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $ROS_AUTOMATIC_DISCOVERY_RANGE); logs in $RUN/logs"
 

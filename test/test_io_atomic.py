@@ -1,6 +1,8 @@
 import pytest
 
+from uda_ros.errors import InputError
 from uda_ros.io.atomic import atomic_path
+from uda_ros.io.outputs import BAG, BAG_MARKER, owned_by
 
 
 def test_file_appears_only_on_success(tmp_path):
@@ -16,15 +18,44 @@ def test_file_appears_only_on_success(tmp_path):
     assert final.read_text() == "done" and list(tmp_path.iterdir()) == [final]
 
 
-def test_directory_replaces_old_output_whole(tmp_path):
+def test_directory_replaces_old_output_of_this_project_whole(tmp_path):
     final = tmp_path / "bag"
     final.mkdir()
     (final / "old.mcap").write_text("old")
-    with atomic_path(final) as tmp:
+    (final / BAG_MARKER).write_text("{}")
+    with atomic_path(final, owned=owned_by(BAG)) as tmp:
         tmp.mkdir()
         (tmp / "new.mcap").write_text("new")
     assert [p.name for p in final.iterdir()] == ["new.mcap"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
+
+
+def test_what_this_project_did_not_write_is_not_replaced(tmp_path):
+    final = tmp_path / "bag"
+    final.mkdir()
+    (final / "thesis.tex").write_text("mine")
+    with pytest.raises(InputError, match="did not write"):
+        with atomic_path(final, owned=owned_by(BAG)) as tmp:
+            tmp.mkdir()
+            (tmp / "new.mcap").write_text("new")
+    assert [p.name for p in final.iterdir()] == ["thesis.tex"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
+    with atomic_path(final, owned=owned_by(BAG, force=True)) as tmp:  # --force
+        tmp.mkdir()
+        (tmp / "new.mcap").write_text("new")
+    assert [p.name for p in final.iterdir()] == ["new.mcap"]
+
+
+def test_a_directory_replaces_a_file_and_a_file_a_directory(tmp_path):
+    final = tmp_path / "out"
+    final.write_text("file")
+    with atomic_path(final) as tmp:
+        tmp.mkdir()
+        (tmp / "a").write_text("a")
+    assert (final / "a").read_text() == "a"
+    with atomic_path(final) as tmp:
+        tmp.write_text("file again")
+    assert final.read_text() == "file again" and sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
 def test_nothing_written_is_an_error(tmp_path):

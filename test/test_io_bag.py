@@ -92,7 +92,7 @@ def test_round_trip(tmp_path, color_format, depth_encoding):
     frames = [make_frame(i, labels=(TOPIC_PREDICTION,)) for i in range(5)]
     frames[2].pose = None
     bag = write_bag(tmp_path / "bag", frames, color_format=color_format, depth_encoding=depth_encoding)
-    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    assert sorted(p.name for p in bag.iterdir()) == [".uda_ros_bag", "bag.mcap", "metadata.yaml"]  # the mark: outputs.py
 
     reader = BagReader(bag, label_topics=[TOPIC_PREDICTION])
     assert len(reader) == 5 and reader.has_semantic_gt and reader.has_instance_gt

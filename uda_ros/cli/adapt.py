@@ -31,7 +31,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="processes fine-tuning strategies side by side (default 0: one per strategy up to one "
                    "per CPU core; 1 on cuda)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, required=True, help="run directory (report.json, report.md, figures)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="run directory (report.json, report.md, figures); an existing one is replaced whole when "
+                   "it is a run directory of this project, and refused otherwise")
+    p.add_argument("--force", action="store_true",
+                   help="replace what is at --out even when this project did not write it")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, labels_topic=args.labels_topic,
         model=args.model, epochs=args.epochs, device=args.device, seed=args.seed,
-        freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers,
+        freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers, force=args.force,
     )
     report = run_adapt(cfg)
     summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}

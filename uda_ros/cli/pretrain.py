@@ -79,7 +79,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=2,
                    help="CPU threads for torch (default 2; OpenMP waits passively unless OMP_WAIT_POLICY is set, see uda_ros/__init__.py)")
     p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
-    p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.pt)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="checkpoint to write (.pt); an existing file is replaced only when it is a checkpoint of "
+                   "this project")
+    p.add_argument("--force", action="store_true",
+                   help="replace what is at --out even when this project did not write it")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -124,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         half=args.half,
         device=args.device,
     )
-    result = pretrain(cfg, args.out)
+    result = pretrain(cfg, args.out, force=args.force)
     print(f"images: {result.images}; train {result.train.images_per_s:.2f} images/s; "
           + "; ".join(f"mIoU {k} {v:.2f} %" for k, v in result.miou.items()))
     return 0

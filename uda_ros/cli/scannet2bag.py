@@ -40,8 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "holds raw ids (without it, label-filt/ is read as NYU40 ids)",
     )
     parser.add_argument(
-        "--out", required=True, metavar="BAGDIR", help="rosbag2 directory to write (replaced if present)"
+        "--out", required=True, metavar="BAGDIR",
+        help="rosbag2 directory to write; an existing one is replaced only when this project wrote it",
     )
+    parser.add_argument("--force", action="store_true",
+                        help="replace what is at --out even when this project did not write it")
     parser.add_argument(
         "--size", type=parse_size, default=(320, 240), metavar="WxH", help="output image size (default 320x240)"
     )
@@ -52,11 +55,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.sens is not None:
         stats = convert_sens(
-            args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size
+            args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size, force=args.force
         )
     else:
         if args.labels is not None:
             raise InputError("--labels is for --sens; an exported scene keeps its labels in label-filt/")
-        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, size=args.size)
+        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, size=args.size,
+                                 force=args.force)
     print(f"{args.out}: {stats.frames} frames ({stats.frames_with_pose} with a pose), {args.size[0]}x{args.size[1]}")
     return 0

@@ -47,7 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frames per sequence, 0.1 s apart (default 300)")
     parser.add_argument("--sequences", type=_positive_int, default=1, metavar="N",
                         help="walks through the same room; > 1 writes BAGDIR/seq0 .. seq{N-1} (default 1)")
-    parser.add_argument("--out", required=True, metavar="BAGDIR", help="rosbag2 directory to write (replaced if present)")
+    parser.add_argument("--out", required=True, metavar="BAGDIR",
+                        help="rosbag2 directory to write; an existing one is replaced only when this project wrote it")
+    parser.add_argument("--force", action="store_true",
+                        help="replace what is at --out even when this project did not write it")
     parser.add_argument("--pose-noise", type=_non_negative, nargs=2, default=(0.0, 0.0), metavar=("METRES", "DEGREES"),
                         help="std of per-frame Gaussian noise on the published poses (default 0 0)")
     parser.add_argument("--pose-dropout", type=_fraction, default=0.0, metavar="F",
@@ -71,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         pose_noise_m=args.pose_noise[0], pose_noise_deg=args.pose_noise[1], pose_dropout=args.pose_dropout,
     )
     paths = write_sim_bag(cfg, args.out, sequences=args.sequences, scannet_layout=args.scannet_layout, progress=True,
-                          keep_current=args.keep_current)
+                          keep_current=args.keep_current, force=args.force)
     for path in paths:
         print(f"{path}: {cfg.frames} frames, {cfg.width}x{cfg.height}, {cfg.domain} seed {cfg.seed}")
     return 0

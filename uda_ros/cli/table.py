@@ -10,11 +10,17 @@ HELP = "aggregate RUNDIR/report.json of several runs into per-scene tables (Mark
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("runs", type=Path, nargs="+", help="run directories written by `uda-ros adapt`")
-    p.add_argument("--out", type=Path, help="also write table.md and grouped-bar plots here")
+    p.add_argument("--out", type=Path,
+                   help="also write table.md and grouped-bar plots into this directory (one that holds a table.md, "
+                   "or a new or empty one; other files in it are left alone)")
+    p.add_argument("--force", action="store_true",
+                   help="write into --out even when it is not a table directory of this project")
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.eval.table import load_runs, write_table
+    from uda_ros.eval.table import check_table_out, load_runs, write_table
 
-    print(write_table(load_runs(args.runs), args.out))
+    if args.out is not None:
+        check_table_out(args.out, args.runs, force=args.force)
+    print(write_table(load_runs(args.runs), args.out, force=args.force))
     return 0

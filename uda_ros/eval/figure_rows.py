@@ -33,18 +33,31 @@ def save_figure_rows(path: str | Path, groups: Mapping[str, Sequence[Mapping[str
 
 
 def load_figure_rows(path: str | Path, group: str) -> Rows:
-    """The rows of one group (empty when the file or the group is absent)."""
+    """The rows of one group (empty when the file or the group is absent); InputError for a damaged file."""
     path = Path(path)
     if not path.exists():
         return []
+    if not path.is_file():
+        raise InputError(f"{path}: is not a file (expected a figure_rows .npz)")
     try:
         with np.load(path, allow_pickle=False) as data:
             if f"{group}:panels" not in data:
                 return []
             panels = [str(p) for p in data[f"{group}:panels"]]
+            if not panels:
+                raise ValueError(f"group {group} has no panels")
             rows: Rows = []
             while f"{group}:{len(rows)}:{panels[0]}" in data:
                 rows.append({p: data[f"{group}:{len(rows)}:{p}"] for p in panels})
-            return rows
-    except (ValueError, OSError, KeyError) as exc:
-        raise InputError(f"{path}: not a readable figure_rows file ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - a damaged zip raises BadZipFile, EOFError, zlib.error, ...
+        raise InputError(f"{path}: not a readable figure_rows file ({type(exc).__name__}: {exc})") from None
+    for i, row in enumerate(rows):
+        shapes = set()
+        for panel, image in row.items():
+            ok = image.dtype == np.uint8 and (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3))
+            if not ok or 0 in image.shape:
+                raise InputError(f"{path}: {group}:{i}:{panel} is {image.dtype} {image.shape}, expected a uint8 image")
+            shapes.add(image.shape[:2])
+        if len(shapes) > 1:
+            raise InputError(f"{path}: the panels of {group} row {i} differ in size ({sorted(shapes)})")
+    return rows

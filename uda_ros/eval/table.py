@@ -13,6 +13,7 @@ the average so the spread stays visible.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,18 +34,50 @@ class RunRow:
     seeds: tuple[int | None, ...] = (None,)  # training seeds of the run(s) behind this row
 
 
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def check_report(report, path: Path) -> None:
+    """InputError (one line naming the file and the key) unless `report` has the shape `uda-ros adapt` writes."""
+    if not isinstance(report, dict):
+        raise InputError(f"{path}: holds a JSON {type(report).__name__}, not a report object")
+    if not ({"pseudo_labels", "adapted"} & set(report)):
+        raise InputError(f"{path}: holds neither pseudo_labels nor adapted results")
+    for section in SECTIONS:
+        if section not in report:
+            continue
+        values = report[section]
+        if not isinstance(values, dict):
+            raise InputError(f"{path}: {section} is {json.dumps(values)[:40]}, expected an object of mIoU numbers")
+        for strategy, value in values.items():
+            if not _number(value):
+                raise InputError(f"{path}: {section}.{strategy} is {json.dumps(value)[:40]}, expected a number (mIoU %)")
+    config = report.get("config", {})
+    if not isinstance(config, dict):
+        raise InputError(f"{path}: config is {json.dumps(config)[:40]}, expected an object")
+    seed = config.get("seed")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+        raise InputError(f"{path}: config.seed is {json.dumps(seed)[:40]}, expected an integer training seed")
+
+
 def load_runs(run_dirs: list[Path]) -> list[RunRow]:
+    """The reports of run directories (or report.json files), each checked (InputError names file and key)."""
     rows = []
     for d in run_dirs:
-        path = d / "report.json" if d.is_dir() else d
+        d = Path(d)
+        path = d / "report.json" if d.is_dir() and d.name != "report.json" else d
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory, not a report file")
         try:
             report = json.loads(path.read_text())
         except FileNotFoundError:
             raise InputError(f"{path}: no report.json (is it a finished `uda-ros adapt` run directory?)") from None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise InputError(f"{path}: not a valid report ({exc})") from None
-        if not isinstance(report, dict) or not ({"pseudo_labels", "adapted"} & set(report)):
-            raise InputError(f"{path}: holds neither pseudo_labels nor adapted results")
+        except OSError as exc:
+            raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        check_report(report, path)
         seed = report.get("config", {}).get("seed")
         rows.append(RunRow(path.parent.name, report, path.parent, (seed,)))
     return rows
@@ -182,42 +215,87 @@ SCENE_GRIDS = {"pseudo_labels": "Pseudo-labels per scene: rgb | Y* | Y^MC | Y^IR
                "adapted": "Adapted models per scene (test frame): rgb | PT | MC | IR_G | IR_I | IR_GI | GT"}
 
 
-def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
-    """One row per run (its first figure row of `group`), the panels all runs share; None without data."""
+def _scene_rows(rows: list[RunRow], group: str) -> list[tuple[str, dict[str, np.ndarray]]]:
+    """(scene name, its first figure row of `group`) of every run that has one; the panels all share."""
     from uda_ros.eval.figure_rows import load_figure_rows
-    from uda_ros.eval.figures import label_grid
 
     picked = [(r.name, fr[0]) for r in rows if r.path is not None
               and (fr := load_figure_rows(r.path / "figure_rows.npz", group))]
     if not picked:
-        return None
+        return []
     panels = [p for p in picked[0][1] if all(p in row for _, row in picked)]
-    return label_grid([{p: row[p] for p in panels} for _, row in picked], path, title=SCENE_GRIDS[group],
-                      row_titles=[name for name, _ in picked])
+    return [(name, {p: row[p] for p in panels}) for name, row in picked]
 
 
-def write_table(runs: list[RunRow], out: Path | None) -> str:
-    """The Markdown tables; with `out`, also table.md, one grouped-bar plot per section and the scene grids."""
-    from uda_ros.eval.figures import strategy_bars
+def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
+    """One row per run (its first figure row of `group`), the panels all runs share; None without data."""
+    from uda_ros.eval.figures import label_grid
+
+    picked = _scene_rows(rows, group)
+    if not picked:
+        return None
+    return label_grid([row for _, row in picked], path, title=SCENE_GRIDS[group], row_titles=[n for n, _ in picked])
+
+
+#: Every file `write_table` may write into its directory; those a new table does not write are removed.
+TABLE_FILES = ("table.md", *(f"{s}.png" for s in SECTIONS), *(f"scenes_{g}.png" for g in SCENE_GRIDS))
+
+
+def check_table_out(out: Path, run_dirs: list[Path], *, force: bool = False) -> None:
+    """Refuse (InputError) a table directory that is a run directory, a file the table reads, or (unless
+    force) a directory that is not a table of this project. A table inside a run directory is fine."""
+    from uda_ros.io import outputs
+
+    out = Path(out)
+    real = Path(os.path.realpath(out))
+    runs = [Path(d).parent if Path(d).name == "report.json" else Path(d) for d in run_dirs]
+    for run in runs:
+        if real == Path(os.path.realpath(run)):
+            raise InputError(f"--out {out}: is the run directory {run}, whose report and figures it would overwrite; "
+                             "choose another --out (refused even with --force)")
+    reads = [run / name for run in runs for name in ("report.json", "figure_rows.npz")]
+    outputs.check_out(out, outputs.TABLE_DIR, inputs=reads, force=force, inputs_may_lie_inside=True)
+
+
+def write_table(runs: list[RunRow], out: Path | None, *, force: bool = False) -> str:
+    """The Markdown tables; with `out`, also table.md, one grouped-bar plot per section and the scene grids.
+
+    Every input (reports and figure_rows.npz) is read and checked before anything is written; table.md
+    is written first (it marks the directory as a table of this project), then the plots. Files of
+    TABLE_FILES that this table does not write are removed; other files in `out` are left alone.
+    """
+    from uda_ros.eval.figures import label_grid, strategy_bars
     from uda_ros.eval.report import write_text
 
     text = "\n".join(t for t in (markdown_table(runs, s) for s in SECTIONS) if t)
     rows = merge_seeds(runs)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        pictures = []
-        for section in SECTIONS:
-            strategies, values = section_matrix(rows, section)
-            if not strategies:
-                continue
-            groups = {r.name: {s: float(v) for s, v in zip(strategies, vals, strict=True) if np.isfinite(v)}
-                      for r, vals in zip(rows, values, strict=True)}
-            groups["average"] = {s: float(v) for s, v in zip(strategies, np.nanmean(values, axis=0), strict=True)}
-            errors = seed_spread(runs, section, strategies) or None  # empty: one run a scene
-            title = TITLES[section] + (" ± std over training seeds" if errors else "")
-            pictures.append(strategy_bars(groups, out / f"{section}.png", title=title, errors=errors).name)
-        for group in SCENE_GRIDS:
-            if (grid := scene_grid(rows, group, out / f"scenes_{group}.png")) is not None:
-                pictures.append(grid.name)
-        write_text(out / "table.md", text + "\n" + "\n".join(f"![{p}]({p})" for p in pictures) + "\n")
+    if out is None:
+        return text
+    out = Path(out)
+    check_table_out(out, [r.path for r in runs if r.path is not None], force=force)
+    bars = []
+    for section in SECTIONS:
+        strategies, values = section_matrix(rows, section)
+        if not strategies:
+            continue
+        groups = {r.name: {s: float(v) for s, v in zip(strategies, vals, strict=True) if np.isfinite(v)}
+                  for r, vals in zip(rows, values, strict=True)}
+        groups["average"] = {s: float(v) for s, v in zip(strategies, np.nanmean(values, axis=0), strict=True)}
+        errors = seed_spread(runs, section, strategies) or None  # empty: one run a scene
+        title = TITLES[section] + (" ± std over training seeds" if errors else "")
+        bars.append((out / f"{section}.png", groups, title, errors))
+    grids = [(out / f"scenes_{group}.png", group, picked) for group in SCENE_GRIDS
+             if (picked := _scene_rows(rows, group))]
+    pictures = [p.name for p, *_ in bars] + [p.name for p, *_ in grids]
+    if os.path.lexists(out) and not out.is_dir():  # a file, replaced only with force (check_table_out)
+        out.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "table.md", text + "\n" + "\n".join(f"![{p}]({p})" for p in pictures) + "\n")
+    for path, groups, title, errors in bars:
+        strategy_bars(groups, path, title=title, errors=errors)
+    for path, group, picked in grids:
+        label_grid([row for _, row in picked], path, title=SCENE_GRIDS[group], row_titles=[n for n, _ in picked])
+    for name in TABLE_FILES:
+        if name != "table.md" and name not in pictures:
+            (out / name).unlink(missing_ok=True)
     return text

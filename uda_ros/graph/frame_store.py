@@ -59,7 +59,7 @@ class FrameStore:
         png = _as_png(array)
         final = self._dir(stamp_ns) / (name + (".png" if png else ".npy"))
         other = final.with_suffix(".npy" if png else ".png")
-        with atomic_path(final) as tmp:
+        with atomic_path(final, durable=False) as tmp:  # a cache: no fsync per array
             if png:
                 image = cv2.cvtColor(array, cv2.COLOR_RGB2BGR) if array.ndim == 3 else array
                 if not cv2.imwrite(str(tmp), image, [cv2.IMWRITE_PNG_COMPRESSION, 1]):

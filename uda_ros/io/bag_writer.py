@@ -13,6 +13,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from uda_ros.frames import Frame
 from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
+from uda_ros.io.outputs import BAG, BAG_MARKER, owned_by, write_marker
 from uda_ros.io.topics import BagTopics
 
 # rosbag2 metadata version 8 is what ROS 2 Jazzy's own rosbag2 writes and reads.
@@ -22,7 +23,9 @@ BAG_VERSION = 8
 class BagWriter:
     """Context manager writing a rosbag2 directory (metadata.yaml + one .mcap) atomically.
 
-    The directory appears at `path` only when the block exits without an exception. Every message
+    The directory appears at `path` only when the block exits without an exception, with this
+    project's mark (uda_ros.io.outputs.BAG_MARKER); what is at `path` already is replaced only when it
+    is a bag this project wrote (or an empty directory), or with force=True. Every message
     of a frame carries the frame's stamp in header.stamp and as its bag log time. Frames must be
     written in non-decreasing stamp order.
     """
@@ -34,6 +37,7 @@ class BagWriter:
         *,
         color_format: str = "rgb8",
         depth_encoding: str = "16UC1",
+        force: bool = False,
     ) -> None:
         if color_format not in codec.COLOR_FORMATS:
             raise ValueError(f"color_format must be one of {codec.COLOR_FORMATS}, got {color_format!r}")
@@ -43,6 +47,8 @@ class BagWriter:
         self.topics = topics
         self.color_format = color_format
         self.depth_encoding = depth_encoding
+        self.force = force
+        self._tmp = None
         self._stack: contextlib.ExitStack | None = None
         self._writer: Writer | None = None
         self._connections: dict[str, Connection] = {}
@@ -51,14 +57,14 @@ class BagWriter:
 
     def __enter__(self) -> BagWriter:
         stack = contextlib.ExitStack()
-        tmp = stack.enter_context(atomic_path(self.path))
+        tmp = stack.enter_context(atomic_path(self.path, owned=owned_by(BAG, self.force)))
         try:
             writer = Writer(tmp, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
             writer.open()
         except BaseException:
             stack.close()
             raise
-        self._stack, self._writer = stack, writer
+        self._stack, self._writer, self._tmp = stack, writer, tmp
         return self
 
     def __exit__(
@@ -70,6 +76,7 @@ class BagWriter:
         if exc is None:
             try:
                 writer.close()
+                write_marker(self._tmp, BAG_MARKER, kind="bag")
             except BaseException as close_error:
                 stack.__exit__(type(close_error), close_error, close_error.__traceback__)
                 raise

@@ -28,6 +28,7 @@ from tqdm import tqdm
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
+from uda_ros.io import outputs
 from uda_ros.io.bag_writer import BagWriter
 from uda_ros.io.image_codec import decode_compressed
 from uda_ros.io.scannet_sens import SensFrame, SensReader
@@ -295,10 +296,11 @@ def _write(
     out: Path,
     size: tuple[int, int],
     progress: bool,
+    force: bool,
 ) -> ConversionStats:
     w, h = size
     with_pose = 0
-    with BagWriter(out) as writer:
+    with BagWriter(out, force=force) as writer:
         for raw in tqdm(frames, total=total, unit="frame", desc="scannet2bag", disable=None if progress else True):
             rgb = raw.rgb if raw.rgb.shape[:2] == (h, w) else cv2.resize(raw.rgb, size, interpolation=cv2.INTER_AREA)
             # INTER_NEAREST_EXACT samples the source pixel under each output pixel centre, the same
@@ -327,12 +329,16 @@ def convert_sens(
     label_map: str | os.PathLike | None = None,
     size: tuple[int, int] = DEFAULT_SIZE,
     progress: bool = True,
+    force: bool = False,
 ) -> ConversionStats:
     """.sens (+ optional 2D label zip and its label-map tsv) -> rosbag2 directory `out`, atomically.
 
     Stamps are the .sens colour timestamps (microseconds) when all are non-zero and increasing,
-    else frame_index x 1/30 s. progress shows a tqdm bar when stderr is a terminal.
+    else frame_index x 1/30 s. progress shows a tqdm bar when stderr is a terminal. `out` is refused
+    before any work when it is an input or holds something else than a bag this project wrote
+    (unless force; uda_ros.io.outputs).
     """
+    outputs.check_out(out, outputs.BAG, inputs=(sens_path, labels_zip, label_map), force=force)
     if (labels_zip is None) != (label_map is None):
         raise InputError(
             "--labels and --label-map go together: the zip holds raw ScanNet ids that the tsv maps to NYU40"
@@ -347,7 +353,7 @@ def convert_sens(
     intrinsics = _intrinsics(hdr.intrinsic_depth, hdr.depth_width, hdr.depth_height, size, where)
     reduce = _jpeg_reduction((hdr.color_width, hdr.color_height), size)
     frames = _sens_frames(sens, labels, reduce)
-    stats = _write(frames, hdr.num_frames, intrinsics, hdr.depth_shift, mapper, Path(out), size, progress)
+    stats = _write(frames, hdr.num_frames, intrinsics, hdr.depth_shift, mapper, Path(out), size, progress, force)
     if mapper:
         mapper.report(labels.path)
     return stats
@@ -360,12 +366,15 @@ def convert_exported(
     label_map: str | os.PathLike | None = None,
     size: tuple[int, int] = DEFAULT_SIZE,
     progress: bool = True,
+    force: bool = False,
 ) -> ConversionStats:
     """Exported ScanNet scene folder -> rosbag2 directory `out`, atomically.
 
     label-filt/ (optional) holds NYU40 ids unless a label-map tsv is given, in which case it holds raw
     ScanNet ids mapped through the tsv. Stamps are frame_index x 1/30 s (the export keeps none).
+    `out` is refused as in convert_sens.
     """
+    outputs.check_out(out, outputs.BAG, inputs=(scene_dir, label_map), force=force)
     root = Path(scene_dir)
     if not root.is_dir():
         raise InputError(f"{root}: no such scene directory")
@@ -393,7 +402,7 @@ def convert_exported(
     reduce = _jpeg_reduction(color_size, size)
     mapper = (LabelMapper.from_tsv(label_map) if label_map is not None else LabelMapper.nyu40()) if has_labels else None
     frames = _exported_frames(root, indices, has_labels, color_size, depth0.shape, reduce)
-    stats = _write(frames, len(indices), intrinsics, EXPORTED_DEPTH_SHIFT, mapper, Path(out), size, progress)
+    stats = _write(frames, len(indices), intrinsics, EXPORTED_DEPTH_SHIFT, mapper, Path(out), size, progress, force)
     if mapper:
         mapper.report(root / "label-filt")
     return stats

@@ -54,6 +54,7 @@ def save_checkpoint(
     meta: dict,
     half: bool = False,
     train_state: dict | None = None,
+    force: bool = False,
 ) -> Path:
     """Write `model` atomically. half stores parameters as float16 (buffers such as BatchNorm statistics
     stay float32: small running variances would lose their precision). meta must be JSON-like so that
@@ -81,8 +82,11 @@ def save_checkpoint(
     }
     if train_state is not None:
         payload["train_state"] = train_state
+    from uda_ros.io.outputs import CHECKPOINT, owned_by
+
     path = Path(path)
-    with atomic_path(path) as tmp:
+    # Replaces only a checkpoint of this project (unless force): never a user's other file or a directory.
+    with atomic_path(path, owned=owned_by(CHECKPOINT, force)) as tmp:
         torch.save(payload, tmp)
     return path
 

@@ -20,6 +20,7 @@ from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW, TOPIC_PREDIC
 from uda_ros.errors import InputError
 from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
+from uda_ros.io.outputs import BAG_MARKER, write_marker
 from uda_ros.io.bag_writer import BAG_VERSION
 from uda_ros.nodes import ros_convert as rc
 
@@ -41,7 +42,7 @@ class BagRecorderNode(Node):
         self.counts: dict[str, int] = {}
         self._connections: dict = {}
         self._stack = contextlib.ExitStack()
-        tmp = self._stack.enter_context(atomic_path(self.output, overwrite=False))
+        tmp = self._tmp = self._stack.enter_context(atomic_path(self.output, overwrite=False))
         self._writer = Writer(tmp, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._qos = rc.stream_qos(depth)
@@ -75,6 +76,7 @@ class BagRecorderNode(Node):
     def close(self) -> None:
         writer, self._writer = self._writer, None
         writer.close()
+        write_marker(self._tmp, BAG_MARKER, kind="bag")
         self._stack.close()
         self.get_logger().info(f"{self.output}: {sum(self.counts.values())} messages")
 

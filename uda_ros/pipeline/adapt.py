@@ -57,6 +57,7 @@ class AdaptConfig:
     min_area_frac: float = 0.001
     figure_rows: int = 4
     topics: BagTopics = field(default_factory=BagTopics)
+    force: bool = False  # replace whatever is at `out` (default: only a run directory of this project)
 
     def validate(self) -> None:
         unknown = [s for s in self.strategies if s not in STRATEGIES]
@@ -96,7 +97,13 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
 
+    from uda_ros.io import outputs
+    from uda_ros.io.atomic import atomic_path
+
     cfg.validate()
+    model_path = Path(cfg.model) if cfg.model else default_checkpoint_path()
+    outputs.check_out(cfg.out, outputs.RUN, inputs=(cfg.bag, cfg.test_bag, model_path, cfg.sam_checkpoint),
+                      force=cfg.force)
     torch.manual_seed(cfg.seed)
     clock = Stopwatch()
     t_total = time.perf_counter()
@@ -115,7 +122,6 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     if len(adapt_idx) == 0:
         raise InputError(f"{cfg.bag}: no frames to adapt on")
 
-    model_path = Path(cfg.model) if cfg.model else default_checkpoint_path()
     source_model, model_meta = load_checkpoint(model_path, device=cfg.device)
     predictor = Predictor(source_model, device=cfg.device)
 
@@ -185,13 +191,17 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": integrated}
     report["config"] = _config_dict(cfg, model_path, model_meta)
     report["timing_s"] = {k: round(v, 2) for k, v in clock.seconds.items()}
-    write_run_report(cfg.out, report, images=images, label_sets=sets, gts=gts, evaluation=evaluation,
-                     figure_rows=cfg.figure_rows)
+    # The run directory is written beside `out` and then replaces it whole: no file of an older run stays.
+    with atomic_path(cfg.out, owned=outputs.owned_by(outputs.RUN, cfg.force)) as run_dir:
+        run_dir.mkdir()
+        outputs.write_marker(run_dir, outputs.RUN_MARKER, kind="run", command="adapt")
+        write_run_report(run_dir, report, images=images, label_sets=sets, gts=gts, evaluation=evaluation,
+                         figure_rows=cfg.figure_rows)
     return report
 
 
 def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict) -> dict[str, Any]:
-    d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
+    d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "force"}
     d["strategies"] = list(cfg.strategies)
     d["model"] = str(model_path) if cfg.labels_topic is None else None
     d["model_name"] = model_meta.get("model_name")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import collections
 import json
 import os
+import shutil
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, replace
@@ -145,27 +146,42 @@ def _is_current(path: Path, provenance: dict) -> bool:
 
 
 def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int = 1, scannet_layout: bool = False,
-                  progress: bool = False, keep_current: bool = False) -> list[Path]:
+                  progress: bool = False, keep_current: bool = False, force: bool = False) -> list[Path]:
     """Write one bag per sequence and return their paths.
 
     sequences == 1: the bag is out_dir itself (trajectory cfg.sequence). sequences > 1: bags
-    out_dir/seq0 .. out_dir/seq{N-1} (trajectories 0 .. N-1 of the same room). With scannet_layout,
-    every bag directory also holds the frames in ScanNet's exported layout (see write_scannet_frame).
-    Every bag directory gets a PROVENANCE_FILE (simulator version and config); with keep_current a
-    bag whose file matches is kept as it is instead of being written again.
+    out_dir/seq0 .. out_dir/seq{N-1} (trajectories 0 .. N-1 of the same room), in a directory marked
+    with outputs.SEQUENCES_MARKER; seq<k> bags beyond N left by an earlier run are removed. With
+    scannet_layout, every bag directory also holds the frames in ScanNet's exported layout (see
+    write_scannet_frame). Every bag directory gets a PROVENANCE_FILE (simulator version and config);
+    with keep_current a bag whose file matches is kept as it is instead of being written again.
+
+    out_dir is refused (InputError) before any work when it holds something else than a bag or
+    sequences directory this project wrote, unless force (uda_ros.io.outputs).
     """
-    from uda_ros.io.bag_writer import BagWriter
+    from uda_ros.io import outputs
 
     if sequences < 1:
         raise InputError(f"sequences must be >= 1, got {sequences}")
     out_dir = Path(out_dir)
+    kinds = (outputs.BAG, outputs.SEQUENCES)
+    outputs.check_out(out_dir, kinds, force=force)
+    # sequences > 1 into a bag, or (forced) into someone else's directory: the whole directory is replaced.
+    in_place = sequences > 1 and outputs.owned(out_dir, outputs.SEQUENCES)
     if sequences == 1:
         jobs = [(cfg, out_dir)]
     else:
         jobs = [(replace(cfg, sequence=k), out_dir / f"seq{k}") for k in range(sequences)]
     jobs = [(c, p, _provenance(c, scannet_layout)) for c, p in jobs]
-    todo = [job for job in jobs if not (keep_current and _is_current(job[1], job[2]))]
-    if not todo:
+    can_keep = keep_current and (sequences == 1 or in_place)
+    todo = [job for job in jobs if not (can_keep and _is_current(job[1], job[2]))]
+    stale = []
+    if in_place:
+        for _, path, _ in todo:
+            outputs.check_out(path, outputs.BAG, force=force)
+        stale = [p for p in outputs.entries(out_dir)
+                 if (k := outputs.sequence_index(p.name)) is not None and k >= sequences and outputs.is_bag(p)]
+    if not todo and not stale:
         return [p for _, p, _ in jobs]
     scene = build_scene(cfg)
     bar = None
@@ -174,24 +190,44 @@ def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int 
 
         bar = tqdm(total=cfg.frames * len(todo), unit="frame", desc=f"sim {cfg.domain} seed {cfg.seed}")
     try:
-        for job_cfg, path, provenance in todo:
-            with atomic_path(path) as tmp:
-                export = tmp.parent / "scannet"
-                with BagWriter(tmp) as writer:
-                    for i, frame in enumerate(_frames(job_cfg, scene)):
-                        writer.write_frame(frame)
-                        if scannet_layout:
-                            write_scannet_frame(export, i, frame)
-                        if bar is not None:
-                            bar.update(1)
-                if scannet_layout:
-                    for sub in sorted(export.iterdir()):
-                        os.replace(sub, tmp / sub.name)
-                (tmp / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=1) + "\n")
+        if sequences == 1:
+            _write_bag(*todo[0], scene, scannet_layout, bar, outputs.owned_by(kinds, force))
+        elif in_place:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            outputs.write_marker(out_dir, outputs.SEQUENCES_MARKER, kind="sequences")
+            for job_cfg, path, provenance in todo:
+                _write_bag(job_cfg, path, provenance, scene, scannet_layout, bar, outputs.owned_by(outputs.BAG, force))
+            for path in stale:
+                shutil.rmtree(path)
+        else:
+            with atomic_path(out_dir, owned=outputs.owned_by(kinds, force)) as tmp:
+                tmp.mkdir()
+                outputs.write_marker(tmp, outputs.SEQUENCES_MARKER, kind="sequences")
+                for job_cfg, path, provenance in todo:
+                    _write_bag(job_cfg, tmp / path.name, provenance, scene, scannet_layout, bar, None)
     finally:
         if bar is not None:
             bar.close()
     return [p for _, p, _ in jobs]
+
+
+def _write_bag(job_cfg: SimConfig, path: Path, provenance: dict, scene: SimScene, scannet_layout: bool, bar,
+               owned) -> None:
+    from uda_ros.io.bag_writer import BagWriter
+
+    with atomic_path(path, owned=owned) as tmp:
+        export = tmp.parent / "scannet"
+        with BagWriter(tmp) as writer:
+            for i, frame in enumerate(_frames(job_cfg, scene)):
+                writer.write_frame(frame)
+                if scannet_layout:
+                    write_scannet_frame(export, i, frame)
+                if bar is not None:
+                    bar.update(1)
+        if scannet_layout:
+            for sub in sorted(export.iterdir()):
+                os.replace(sub, tmp / sub.name)
+        (tmp / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=1) + "\n")
 
 
 def write_scannet_frame(root: Path, index: int, frame: Frame) -> None:

@@ -97,20 +97,26 @@ def training_set(cfg: PretrainConfig, *, progress: bool = True) -> LabeledImages
 
 
 def pretrain(
-    cfg: PretrainConfig, out: str | Path, *, progress: bool = True, log: Callable[[str], None] = print
+    cfg: PretrainConfig, out: str | Path, *, progress: bool = True, log: Callable[[str], None] = print,
+    force: bool = False,
 ) -> PretrainResult:
     """Train cfg.model on the source data, evaluate it, write the checkpoint `out` (atomically).
 
     Progress is checkpointed to `out`.resume after every epoch; a rerun with the same `out` resumes
-    from there, and the file is removed once `out` is written.
+    from there, and the file is removed once `out` is written. `out` (and `out`.resume) is refused
+    before any work when it is not a checkpoint this project wrote (unless force) or lies in a bag.
     """
+    from uda_ros.io.outputs import CHECKPOINT, check_out
+
     out = Path(out)
+    resume = out.with_name(out.name + ".resume")
+    for path in (out, resume):
+        check_out(path, CHECKPOINT, inputs=cfg.bags, force=force)
     t0 = time.perf_counter()
     dataset = training_set(cfg, progress=progress)
     log(f"training images: {len(dataset)} at {cfg.size[0]}x{cfg.size[1]} ({time.perf_counter() - t0:.0f} s to load)")
     model = build_model(cfg.model, pretrained_backbone=True)
     model.input_size = tuple(cfg.size)  # saved with the checkpoint: inference and fine-tuning resample to it
-    resume = out.with_name(out.name + ".resume")
     data = {
         "sim_seeds": list(cfg.sim_seeds),
         "frames_per_scene": cfg.frames_per_scene,
@@ -143,7 +149,7 @@ def pretrain(
         "miou": miou,
         "torch": str(torch.__version__),
     }
-    save_checkpoint(model, out, model_name=cfg.model, meta=meta, half=cfg.half)
+    save_checkpoint(model, out, model_name=cfg.model, meta=meta, half=cfg.half, force=force)
     resume.unlink(missing_ok=True)
     log(f"checkpoint: {out}")
     return PretrainResult(checkpoint=out, train=result, miou=miou, images=len(dataset))

@@ -143,7 +143,7 @@ def test_missing_and_corrupt_files_are_input_errors(tmp_path):
     with pytest.raises(InputError, match="cut.pt: not a readable PyTorch checkpoint"):
         load_checkpoint(tmp_path / "cut.pt")
     torch.save({"model": {}, "args": argparse.Namespace(lr=1)}, tmp_path / "pickled.pt")
-    with pytest.raises(InputError, match="pickled Python objects .*Namespace.*state_dict"):
+    with pytest.raises(InputError, match="pickled Python code or objects .*Namespace.*refused for safety.*state_dict"):
         load_checkpoint(tmp_path / "pickled.pt")
     with pytest.raises(InputError, match="is not a file"):
         load_checkpoint(tmp_path)

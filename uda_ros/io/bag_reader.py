@@ -17,6 +17,7 @@ from pathlib import Path
 
 from rosbags.rosbag2 import Reader
 
+from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.io import image_codec as codec
@@ -98,6 +99,10 @@ class BagReader:
     def __len__(self) -> int:
         """Colour messages in the bag (frames without depth, skipped when iterating, included)."""
         return self._counts[self._color_topic]
+
+    def message_count(self, topic: str) -> int:
+        """Messages on one of the bag's frame topics (0 when it has none)."""
+        return self._counts.get(topic, 0)
 
     # --- reading ----------------------------------------------------------------------------------
 
@@ -187,6 +192,7 @@ class BagReader:
             if t.semantic_gt in parts:
                 semantic = codec.decode_mono8(parts[t.semantic_gt], t.semantic_gt)
                 _check_size(t.semantic_gt, semantic.shape, w, h, self._color_topic)
+                _check_ids(t.semantic_gt, semantic, stamp)
             if t.instance_gt in parts:
                 instance = codec.decode_instance(parts[t.instance_gt], t.instance_gt)
                 _check_size(t.instance_gt, instance.shape, w, h, self._color_topic)
@@ -195,6 +201,7 @@ class BagReader:
                 if topic in parts:
                     labels[topic] = codec.decode_mono8(parts[topic], topic)
                     _check_size(topic, labels[topic].shape, w, h, self._color_topic)
+                    _check_ids(topic, labels[topic], stamp)
         except InputError as exc:
             raise InputError(f"{self.path}: {exc}") from None
         return Frame(stamp, rgb, depth, intrinsics, pose, semantic, instance, labels)
@@ -218,6 +225,14 @@ def _check_size(topic: str, shape: tuple[int, ...], width: int, height: int, col
         raise InputError(
             f"{topic}: size {shape[1]}x{shape[0]} differs from the colour image {width}x{height} on {color_topic}"
         )
+
+
+def _check_ids(topic: str, labels, stamp: int) -> None:
+    """Label images hold NYU40 ids 0..40 (shared/CONTRACT.md section 1); anything else is named, with its frame."""
+    if labels.size and int(labels.max()) >= NUM_CLASSES:
+        bad = sorted({int(v) for v in labels[labels >= NUM_CLASSES][:10_000]})
+        raise InputError(f"{topic}: frame at {stamp} ns holds label id {bad[-1]} (NYU40 ids are 0..{NUM_CLASSES - 1}; "
+                         f"{int((labels >= NUM_CLASSES).sum())} pixels are outside)")
 
 
 def _reason(exc: BaseException) -> str:

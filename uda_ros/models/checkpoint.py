@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -99,19 +100,78 @@ def read_checkpoint(path: str | os.PathLike) -> Any:
     if not path.is_file():
         raise InputError(f"{path}: is not a file (expected a PyTorch checkpoint)")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # e.g. "Detected pickle protocol 4": the error below says what matters
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file; all mean the same to a user
-        text = str(exc)
-        unsupported = re.search(r"Unsupported global: GLOBAL (\S+)", text)
-        if unsupported:
+        text = " ".join(str(exc).split())
+        name = re.search(r"(?:Unsupported global: GLOBAL|unsupported GLOBAL) (\S+)", text)
+        found = name.group(1) if name else _pickled_global(path)
+        if found:
             raise InputError(
-                f"{path}: holds pickled Python objects ({unsupported.group(1)}) that are not loaded for safety "
-                "(torch.load weights_only=True); re-save only its state_dict"
+                f"{path}: holds pickled Python code or objects ({found}), refused for safety (checkpoints are read "
+                "with torch.load(weights_only=True), which runs no code); re-save only its state_dict"
             ) from None
         # torch's messages for a damaged file (bad zip, unknown pickle opcode, KeyError) say nothing useful.
         raise InputError(
             f"{path}: not a readable PyTorch checkpoint (corrupt, truncated or another file type)"
         ) from None
+
+
+_SAFE_MODULES = ("torch", "collections", "builtins", "_codecs", "numpy")
+
+
+def _pickled_global(path: Path) -> str | None:
+    """The first class or function outside torch's own that a pickle in `path` would import, else None.
+
+    Parsed with pickletools (which decodes opcodes and runs nothing): a torch zip's data.pkl, or the
+    pickles at the start of a plain or legacy-format file. Random bytes are no valid pickle: None.
+    """
+    import io
+    import pickletools
+    import zipfile
+
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as z:
+                name = next((n for n in z.namelist() if n.endswith("data.pkl")), None)
+                data = z.read(name) if name else b""
+        else:
+            with open(path, "rb") as f:
+                data = f.read(1 << 26)
+    except (OSError, zipfile.BadZipFile, RuntimeError):
+        return None
+    stream = io.BytesIO(data)
+    found = []
+    try:
+        for _ in range(4):  # a legacy torch file is several pickles in a row
+            if stream.tell() >= len(data) or data[stream.tell()] != 0x80:
+                break
+            strings: list[str] = []
+            for op, arg, _ in pickletools.genops(stream):
+                if op.name in ("SHORT_BINUNICODE", "BINUNICODE", "UNICODE", "BINUNICODE8"):
+                    strings = (strings + [arg])[-2:]
+                elif op.name in ("GLOBAL", "INST"):
+                    found.append(arg.replace(" ", "."))
+                elif op.name == "STACK_GLOBAL" and len(strings) == 2:
+                    found.append(".".join(strings))
+    except Exception:  # noqa: BLE001 - not a valid pickle (garbage, truncated): nothing to name
+        if not found:
+            return None
+    foreign = [g for g in found if g.split(".")[0] not in _SAFE_MODULES]
+    return foreign[0] if foreign else None
+
+
+def _input_size(meta: dict, source: str) -> tuple[int, int] | None:
+    """meta["input_size"]: the (width, height) the network was trained at, checked."""
+    size = meta.get("input_size")
+    if size is None or size == []:
+        return None
+    ok = (isinstance(size, (list, tuple)) and len(size) == 2
+          and all(isinstance(v, int) and not isinstance(v, bool) and 16 <= v <= 4096 for v in size))
+    if not ok:
+        raise InputError(f"{source}: meta input_size is {size!r}, expected [width, height] in 16..4096")
+    return int(size[0]), int(size[1])
 
 
 def _unpack(obj: Any, source: str) -> tuple[dict[str, torch.Tensor], str | None, dict]:
@@ -121,7 +181,10 @@ def _unpack(obj: Any, source: str) -> tuple[dict[str, torch.Tensor], str | None,
     if isinstance(obj.get("state_dict"), dict):
         if obj.get("num_classes", NUM_CLASSES) != NUM_CLASSES:
             raise InputError(f"{source}: has {obj['num_classes']} classes, expected {NUM_CLASSES}")
-        return obj["state_dict"], obj.get("model_name"), dict(obj.get("meta") or {})
+        meta = obj.get("meta") or {}
+        if not isinstance(meta, dict):
+            raise InputError(f"{source}: meta is a {type(meta).__name__}, expected a dict")
+        return obj["state_dict"], obj.get("model_name"), dict(meta)
     if isinstance(obj.get("model"), dict):  # torchvision references/segmentation/train.py
         return obj["model"], None, {}
     if obj and all(isinstance(v, torch.Tensor) for v in obj.values()):
@@ -219,7 +282,7 @@ def load_checkpoint(
     model = build_model(model_name, pretrained_backbone=False)
     meta = load_state_into(model, obj, model_name=model_name, source=source)
     # The network runs at the resolution it was trained at; Predictor and fine-tuning read this.
-    model.input_size = tuple(meta["input_size"]) if meta.get("input_size") else None
+    model.input_size = _input_size(meta, source)
     return model.to(device).eval(), meta
 
 

@@ -121,6 +121,10 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         adapt_idx, test_idx = range(n_adapt), range(n_adapt, len(reader))
     if len(adapt_idx) == 0:
         raise InputError(f"{cfg.bag}: no frames to adapt on")
+    if cfg.labels_topic is not None and (n := reader.message_count(cfg.labels_topic)) < len(adapt_idx):
+        # Checked here, before any work: a frame without Y* could be neither mapped nor trained on.
+        raise InputError(f"{cfg.bag}: --labels-topic {cfg.labels_topic} has {n} messages for {len(adapt_idx)} adapt "
+                         "frames; it must label every frame")
 
     source_model, model_meta = load_checkpoint(model_path, device=cfg.device)
     predictor = Predictor(source_model, device=cfg.device)
@@ -128,9 +132,11 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     def y_star(frame: Frame) -> np.ndarray:
         if cfg.labels_topic is None:
             return predictor.predict(frame.rgb)
-        if cfg.labels_topic == gt_topic:
-            return frame.semantic_gt
-        return frame.labels[cfg.labels_topic]
+        labels = frame.semantic_gt if cfg.labels_topic == gt_topic else frame.labels.get(cfg.labels_topic)
+        if labels is None:  # as many messages as frames, but not one for this frame's stamp
+            raise InputError(f"{cfg.bag}: frame at {frame.stamp_ns} ns has no {cfg.labels_topic} message "
+                             "(--labels-topic must label every frame)")
+        return labels
 
     # Pass 1: Y* for every adapt frame, fused into the map. Y* is kept (uint8, small) for pass 2.
     tsdf = SemanticTSDF(MapConfig(voxel_size=cfg.voxel_size))

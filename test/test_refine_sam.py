@@ -79,6 +79,39 @@ def test_the_image_is_encoded_once_for_many_prompt_sets(segmenter, monkeypatch):
     assert calls == [1]
 
 
+def test_the_checkpoint_is_read_once_with_weights_only(sam2_t_checkpoint, monkeypatch):
+    """Ultralytics' own loader (torch.load weights_only=False) is never reached; one weights-only load is."""
+    import ultralytics.models.sam.build as build
+    import ultralytics.utils.patches as patches
+
+    from uda_ros.refine.segmenters.sam import load_sam_model
+
+    loads = []
+    real_load = torch.load
+    monkeypatch.setattr(torch, "load", lambda *a, **k: loads.append(k.get("weights_only")) or real_load(*a, **k))
+    monkeypatch.setattr(patches, "torch_load", lambda *a, **k: pytest.fail("Ultralytics' unsafe load was called"))
+    monkeypatch.setattr(build, "torch_load", lambda *a, **k: pytest.fail("Ultralytics' unsafe load was called"))
+    model = load_sam_model(sam2_t_checkpoint)
+    assert loads == [True]
+    saved = real_load(sam2_t_checkpoint, weights_only=True)["model"]
+    key = next(iter(saved))
+    assert torch.equal(model.state_dict()[key], saved[key])
+    assert build._load_checkpoint.__module__ == build.__name__  # restored after the call
+
+
+def test_sam2_1_names_still_select_the_sam2_1_architecture(tmp_path):
+    from ultralytics.models.sam.build import build_sam2_t
+
+    from uda_ros.refine.segmenters.sam import load_sam_model
+
+    reference = build_sam2_t(checkpoint=None)
+    path = tmp_path / "sam2.1_t.pt"
+    # SAM2.1 has an extra no_obj_embed_spatial parameter: a SAM2 state dict lacks it.
+    torch.save({"model": reference.state_dict()}, path)
+    with pytest.raises(InputError, match="do not fit the architecture"):
+        load_sam_model(path)
+
+
 def test_checkpoint_names_and_contents_are_checked(tmp_path):
     bad_name = tmp_path / "my_model.pt"
     torch.save({"model": {}}, bad_name)

@@ -55,13 +55,19 @@ EVIDENCE_CAP = {"float16": 1024.0, "float32": float(2**20)}
 HASH_OVERHEAD_BYTES = 112
 SNAPSHOT_FORMAT = 1
 ATTRIBUTES = ("tsdf", "weight", "evidence", "label")
+#: Working memory of integrating one frame, per voxel block the frame touches (Open3D's integration
+#: buffers and the evidence update's per-voxel arrays): 28 KB measured (10,233 blocks at 2 mm voxels,
+#: 320x240), rounded up. It is allocated on top of the storage while the frame is integrated.
+FRAME_WORK_BYTES_PER_BLOCK = 40 * 1024
+#: Blocks copied at a time while the map grows (a 40 MB temporary at the default 45,680 bytes a block).
+COPY_CHUNK_BLOCKS = 1024
 #: Smallest ray-cast fragment buffer reserved (24 bytes each); see SemanticTSDF.ensure_range_fragments.
 MIN_RANGE_FRAGMENTS = 16384
 DEFAULT_CONFIG = MapConfig()  # frozen, so one shared default instance is safe
 
 
 class MapMemoryError(RuntimeError):
-    """The map needs more voxel blocks than MapConfig.memory_budget_mb allows."""
+    """The map needs more memory than MapConfig.memory_budget_mb allows (see SemanticTSDF.peak_bytes)."""
 
 
 def valid_pose(pose: np.ndarray | None) -> bool:
@@ -168,25 +174,76 @@ class SemanticTSDF:
         hm = self._vbg.hashmap()
         return hm.key_tensor()[hm.active_buf_indices().to(o3c.int64)]
 
+    def peak_bytes(self, capacity: int, frame_blocks: int, *, growing_from: int = 0) -> int:
+        """The map's peak memory in the process: what memory_budget_mb bounds.
+
+        The block storage (capacity x bytes_per_block); while it grows, the old storage beside the new
+        one (growing_from blocks); and then the working memory of integrating a frame that touches
+        frame_blocks blocks. Not covered: the process's libraries and the callers' own data (images).
+        """
+        return max((capacity + growing_from) * self.bytes_per_block,
+                   capacity * self.bytes_per_block + frame_blocks * FRAME_WORK_BYTES_PER_BLOCK)
+
+    def frame_blocks(self, frame: Frame) -> int:
+        """Voxel blocks that integrating `frame` touches (0 without a valid pose or depth); the map is unchanged."""
+        if not valid_pose(frame.pose):
+            return 0
+        depth = self._clean_depth(frame.depth, frame.intrinsics)
+        if not depth.any():
+            return 0
+        coords = self._vbg.compute_unique_block_coordinates(
+            o3d.t.geometry.Image(o3c.Tensor.from_numpy(depth)), o3c.Tensor(frame.intrinsics.K),
+            o3c.Tensor(rigid_inverse(np.asarray(frame.pose, dtype=np.float64))), 1.0, self.cfg.depth_max,
+            self.cfg.truncation_voxels)
+        return int(coords.shape[0])
+
+    def check_frame_fits(self, frame: Frame) -> int:
+        """MapMemoryError when even an empty map could not integrate `frame` within the budget; its block count."""
+        n = self.frame_blocks(frame)
+        if self.peak_bytes(n, n) > self.cfg.memory_budget_mb * 2**20:
+            raise MapMemoryError(
+                f"one frame alone covers {n} voxel blocks at voxel size {self.cfg.voxel_size:g} m, whose storage and "
+                f"integration need {self.peak_bytes(n, n) / 2**20:.0f} MB > memory_budget_mb="
+                f"{self.cfg.memory_budget_mb:g}; a larger voxel size or budget is needed"
+            )
+        return n
+
+    def _budget_error(self, in_use: int, frame_blocks: int, needed: int) -> MapMemoryError:
+        return MapMemoryError(
+            f"semantic map memory budget exhausted: {in_use} voxel blocks in use + {frame_blocks} for this frame "
+            f"= {needed} blocks, whose storage, growth copy and integration need "
+            f"{self.peak_bytes(needed, frame_blocks, growing_from=self.capacity_blocks) / 2**20:.0f} MB > memory_budget_mb="
+            f"{self.cfg.memory_budget_mb:g} ({self.bytes_per_block} bytes a block at voxel size "
+            f"{self.cfg.voxel_size:g} m; a larger voxel size or budget helps)"
+        )
+
     def _reserve(self, block_coords: o3c.Tensor) -> None:
-        """Make room for the frame's blocks before Open3D activates them.
+        """Make room for the frame's blocks before Open3D activates them, within the memory budget.
 
         Open3D's HashMap.activate rehashes (unbounded, and slowly) whenever size + number of keys
         passed exceeds the capacity, even when most keys already exist; so the map keeps room for
-        all the frame's blocks, and the budget check is on size + frame blocks.
+        all the frame's blocks, and the budget check is on size + frame blocks. The budget bounds
+        peak_bytes: the storage doubles while a further doubling would still fit beside it, then takes
+        the largest step whose old and new storage fit together (3/4 of the budget, at most); raises MapMemoryError (map unchanged) when nothing fits.
         """
         hm = self._vbg.hashmap()
-        needed = hm.size() + int(block_coords.shape[0])
-        if needed <= hm.capacity():
+        frame = int(block_coords.shape[0])
+        needed = hm.size() + frame
+        budget = int(self.cfg.memory_budget_mb * 2**20)
+        capacity = hm.capacity()
+        if needed <= capacity:
+            if self.peak_bytes(capacity, frame) > budget:
+                raise self._budget_error(hm.size(), frame, needed)
             return
-        if needed > self.max_blocks:
-            raise MapMemoryError(
-                f"semantic map memory budget exhausted: {hm.size()} voxel blocks in use + {block_coords.shape[0]} "
-                f"for this frame = {needed} blocks ({needed * self.bytes_per_block / 2**20:.0f} MB) > "
-                f"memory_budget_mb={self.cfg.memory_budget_mb:g} ({self.max_blocks} blocks of "
-                f"{self.bytes_per_block} bytes at voxel size {self.cfg.voxel_size:g} m)"
-            )
-        self._grow(min(self.max_blocks, max(needed, 2 * hm.capacity())))
+        # Largest new capacity whose storage fits beside the old one and leaves room for the frame's work.
+        most = min((budget // self.bytes_per_block) - capacity,
+                   (budget - frame * FRAME_WORK_BYTES_PER_BLOCK) // self.bytes_per_block, self.max_blocks)
+        if most < needed:
+            raise self._budget_error(hm.size(), frame, needed)
+        target = max(needed, 2 * capacity)
+        if 3 * target > budget // self.bytes_per_block:  # no doubling could follow: take the last step now
+            target = most
+        self._grow(min(most, target))
 
     def _grow(self, block_count: int) -> None:
         """Move the map into a grid of block_count blocks.
@@ -442,5 +499,12 @@ def _project_axis(
 
 
 def _copy_block_rows(dst: np.ndarray, dst_rows: np.ndarray, src: np.ndarray, src_rows: np.ndarray) -> None:
-    """dst[dst_rows] = src[src_rows] for whole voxel blocks, as 8-byte words (~2x faster than per element)."""
-    dst.reshape(dst.shape[0], -1).view(np.uint64)[dst_rows] = src.reshape(src.shape[0], -1).view(np.uint64)[src_rows]
+    """dst[dst_rows] = src[src_rows] for whole voxel blocks, as 8-byte words (~2x faster than per element).
+
+    In chunks of COPY_CHUNK_BLOCKS rows: src[src_rows] is a temporary copy, which must not double the
+    old storage while the map grows (the memory budget counts old + new storage only).
+    """
+    d = dst.reshape(dst.shape[0], -1).view(np.uint64)
+    s = src.reshape(src.shape[0], -1).view(np.uint64)
+    for i in range(0, len(src_rows), COPY_CHUNK_BLOCKS):
+        d[dst_rows[i:i + COPY_CHUNK_BLOCKS]] = s[src_rows[i:i + COPY_CHUNK_BLOCKS]]

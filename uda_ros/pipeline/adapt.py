@@ -93,7 +93,7 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
 
     from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
-    from uda_ros.mapping.semantic_tsdf import SemanticTSDF
+    from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
     from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
 
@@ -125,6 +125,14 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         # Checked here, before any work: a frame without Y* could be neither mapped nor trained on.
         raise InputError(f"{cfg.bag}: --labels-topic {cfg.labels_topic} has {n} messages for {len(adapt_idx)} adapt "
                          "frames; it must label every frame")
+    # A voxel size at which one frame cannot fit in the map's memory budget is refused before the work.
+    tsdf = SemanticTSDF(MapConfig(voxel_size=cfg.voxel_size))
+    first = next((f for f in itertools.islice(iter(reader), adapt_idx.start, adapt_idx.stop) if f.pose is not None), None)
+    try:
+        if first is not None:
+            tsdf.check_frame_fits(first)
+    except MapMemoryError as exc:
+        raise InputError(f"{cfg.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
 
     source_model, model_meta = load_checkpoint(model_path, device=cfg.device)
     predictor = Predictor(source_model, device=cfg.device)
@@ -139,16 +147,21 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         return labels
 
     # Pass 1: Y* for every adapt frame, fused into the map. Y* is kept (uint8, small) for pass 2.
-    tsdf = SemanticTSDF(MapConfig(voxel_size=cfg.voxel_size))
-    y_stars: list[np.ndarray] = []
-    integrated = 0
-    for frame in _take(reader, adapt_idx, "segment+integrate"):
-        t0 = time.perf_counter()
-        y_stars.append(y_star(frame))
-        clock.add("segment", t0)
-        t0 = time.perf_counter()
-        integrated += bool(tsdf.integrate_frame(frame, y_stars[-1]))
-        clock.add("integrate", t0)
+    # The map's memory (storage, growth, integration) is bounded by its budget; a voxel size at which
+    # one frame cannot fit is refused here, before the work, and a map that outgrows the budget later
+    # stops the run with one line (MapMemoryError), its memory never beyond the budget.
+    try:
+        y_stars: list[np.ndarray] = []
+        integrated = 0
+        for frame in _take(reader, adapt_idx, "segment+integrate"):
+            t0 = time.perf_counter()
+            y_stars.append(y_star(frame))
+            clock.add("segment", t0)
+            t0 = time.perf_counter()
+            integrated += bool(tsdf.integrate_frame(frame, y_stars[-1]))
+            clock.add("integrate", t0)
+    except MapMemoryError as exc:
+        raise InputError(f"{cfg.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
 
     # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR.
     refiners = make_refiners(label_sets_needed(cfg.strategies), cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint,

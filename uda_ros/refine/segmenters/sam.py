@@ -7,8 +7,12 @@ The user names a local checkpoint file; nothing is ever downloaded:
 * the architecture is chosen from the file name exactly as ``ultralytics.models.sam.build.build_sam``
   does (the name must end in ``sam_b.pt``, ``mobile_sam.pt``, ``sam2_t.pt``, ``sam2.1_l.pt``, ...);
   SAM2.1 differs from SAM2 only by ``sam2.1`` in the name;
-* the file is first opened with ``torch.load(weights_only=True)`` (memory-mapped, so cheap): only
-  plain tensors and containers pass, so Ultralytics' own full unpickling that follows cannot run code.
+* the file is read once, with ``torch.load(weights_only=True)`` (memory-mapped where the file allows):
+  only plain tensors and containers pass. Those weights are handed to Ultralytics' builder, whose own
+  loader (``build._load_checkpoint``, a full ``torch.load(weights_only=False)`` of the path) is
+  replaced for the call: no unsafe load of the file happens at all. The builder is still called with
+  the file name, because it selects the architecture from it (SAM2.1's three extra settings come
+  from ``"sam2.1" in checkpoint``); the name is all it reads of it.
 
 The image is encoded once per frame (``set_image``); prompts are then decoded in chunks, with
 multi-mask output, keeping each prompt's highest-scoring mask, scaled back to the image size.
@@ -42,8 +46,6 @@ def _ultralytics_build():
 
 def load_sam_model(checkpoint: str | Path):
     """The Ultralytics SAM-family model of a local checkpoint file (eval mode, on the CPU)."""
-    import torch
-
     path = Path(checkpoint)
     if not path.is_file():
         raise InputError(f"{path}: SAM checkpoint file not found (weights are never downloaded)")
@@ -57,19 +59,39 @@ def load_sam_model(checkpoint: str | Path):
     if builder is None:
         names = ", ".join(build.sam_model_map)
         raise InputError(f"{path}: the file name must end in one of {names} (it selects the architecture)")
-    try:
-        torch.load(path, map_location="cpu", weights_only=True, mmap=True)
-    except RuntimeError:
-        try:  # legacy (non-zip) torch files cannot be memory-mapped
-            torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # noqa: BLE001 - any failure means "not a safe weights file"
-            raise InputError(f"{path}: not a weights-only torch checkpoint ({str(exc).splitlines()[0]})") from None
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(f"{path}: not a weights-only torch checkpoint ({str(exc).splitlines()[0]})") from None
+    state = _read_weights(path)
+    if isinstance(state, dict) and isinstance(state.get("model"), dict):
+        state = state["model"]  # SAM2 releases nest the state dict under "model", as Ultralytics handles it
+    if not isinstance(state, dict):
+        raise InputError(f"{path}: holds a {type(state).__name__}, not a state dict")
+
+    def load_weights(model, checkpoint):  # stands in for build._load_checkpoint: the weights read above
+        model.load_state_dict(state)
+        return model
+
+    original = build._load_checkpoint
+    build._load_checkpoint = load_weights
     try:
         return builder(str(path))
     except (RuntimeError, KeyError) as exc:
         raise InputError(f"{path}: weights do not fit the architecture its name selects ({str(exc).splitlines()[0]})") from None
+    finally:
+        build._load_checkpoint = original
+
+
+def _read_weights(path: Path):
+    """The one load of a SAM checkpoint: torch.load(weights_only=True), memory-mapped where possible."""
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except RuntimeError:
+        try:  # legacy (non-zip) torch files cannot be memory-mapped
+            return torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # noqa: BLE001 - any failure means "not a safe weights file"
+            raise InputError(f"{path}: not a weights-only torch checkpoint ({str(exc).splitlines()[0]})") from None
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"{path}: not a weights-only torch checkpoint ({str(exc).splitlines()[0]})") from None
 
 
 class SamSegmenter:

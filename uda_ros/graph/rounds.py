@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from uda_ros.constants import STRATEGIES
+from uda_ros.constants import NUM_CLASSES, STRATEGIES
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.pipeline.stages import (
@@ -42,6 +42,47 @@ from uda_ros.pipeline.stages import (
     pseudo_label_quality,
     write_run_report,
 )
+
+def json_object(text: str, fields: Mapping[str, type | tuple[type, ...]], *,
+                required: Sequence[str] = ()) -> dict[str, Any]:
+    """`text` parsed as a JSON object whose keys in `fields` (when present and not null) have those types.
+
+    ValueError, one line, for anything else: the graph's JSON state topics are checked where they arrive.
+    bool is not accepted for int (JSON true is no round index).
+    """
+    try:
+        data = json.loads(text)
+    except ValueError:
+        raise ValueError(f"not JSON: {text[:60]!r}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"expected a JSON object, got {text[:60]!r}")
+    for key in required:
+        if key not in data:
+            raise ValueError(f"no {key!r} in {text[:60]!r}")
+    for key, kind in fields.items():
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        value = data.get(key)
+        if value is None:
+            continue
+        if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+            names = " or ".join(k.__name__ for k in kinds)
+            raise ValueError(f"{key} is {json.dumps(value)[:40]}, expected {names}")
+    return data
+
+
+#: States of a round on /uda/round/status (the trainer's), in order.
+ROUND_STATES = ("idle", "collecting", "training", "done", "failed")
+
+
+def parse_round_status(text: str) -> dict[str, Any]:
+    """The trainer's /uda/round/status message, checked; ValueError for anything else (e.g. "[1, 2]")."""
+    data = json_object(text, {"round": int, "state": str, "keyframes": int, "checkpoint": str, "report": str,
+                              "error": str}, required=("round", "state"))
+    if data["round"] < 0 or data["state"] not in ROUND_STATES:
+        raise ValueError(f"round {data['round']} state {data['state']!r}: expected round >= 0 and a state of "
+                         f"{', '.join(ROUND_STATES)}")
+    return data
+
 
 RoundMode = Literal["end_of_sequence", "every_n_keyframes"]
 ROUND_MODES: tuple[str, ...] = ("end_of_sequence", "every_n_keyframes")
@@ -67,12 +108,13 @@ class SequenceInfo:
 
     @classmethod
     def from_json(cls, text: str) -> "SequenceInfo":
-        """Raises ValueError for text that is not a sequence description."""
+        """Raises ValueError for text that is not a sequence description (types checked: e.g. "[1, 2]" is none)."""
         try:
-            data = json.loads(text)
-            return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-        except (json.JSONDecodeError, TypeError) as exc:
+            data = json_object(text, {"source": str, "frames": int, "adapt_frames": int, "test_start_ns": int,
+                                      "has_semantic_gt": bool, "has_instance_gt": bool})
+        except ValueError as exc:
             raise ValueError(f"not a sequence description: {exc}") from None
+        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
 
 
 # --- keyframes ------------------------------------------------------------------------------------
@@ -163,14 +205,22 @@ class Round:
 
     @classmethod
     def from_json(cls, text: str) -> "Round":
-        """Raises ValueError for text that is not a round announcement."""
+        """Raises ValueError for text that is not a round announcement (types and keyframe order checked)."""
         try:
-            data = json.loads(text)
-            return cls(int(data["index"]), tuple(int(s) for s in data["keyframes"]), bool(data["final"]),
-                       str(data.get("map_snapshot", "")), int(data.get("map_frames_integrated", 0)),
-                       data.get("voxel_size"))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            data = json_object(text, {"index": int, "keyframes": list, "final": bool, "map_snapshot": str,
+                                      "map_frames_integrated": int, "voxel_size": (int, float)},
+                               required=("index", "keyframes", "final"))
+            keyframes = data["keyframes"]
+            if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in keyframes):
+                raise ValueError("keyframes must be stamps (integers >= 0)")
+            if any(b <= a for a, b in zip(keyframes, keyframes[1:])):
+                raise ValueError("keyframe stamps must increase")
+            if data["index"] < 0 or (data.get("voxel_size") is not None and not data["voxel_size"] > 0):
+                raise ValueError("index must be >= 0 and voxel_size > 0")
+        except ValueError as exc:
             raise ValueError(f"not a round announcement: {exc}") from None
+        return cls(data["index"], tuple(keyframes), data["final"], data.get("map_snapshot") or "",
+                   data.get("map_frames_integrated") or 0, data.get("voxel_size"))
 
 
 class RoundScheduler:
@@ -252,6 +302,62 @@ def complete_keyframes(rnd: Round, frames: FrameStore, labels: FrameStore, sets:
     return [s for s in rnd.keyframes if s in have_frames and s in have_labels]
 
 
+def _array_problem(name: str, array: np.ndarray, hw: tuple[int, int] | None) -> str | None:
+    """Why a stored array cannot be used (None when it can): colour (H, W, 3) uint8, labels (H, W) uint8 ids 0..40."""
+    if name == "rgb":
+        ok = array.dtype == np.uint8 and array.ndim == 3 and array.shape[2] == 3 and 0 not in array.shape
+        return None if ok else f"rgb is {array.dtype} {array.shape}, expected uint8 (H, W, 3)"
+    if array.dtype != np.uint8 or array.shape != hw:
+        return f"{name} is {array.dtype} {array.shape}, its colour image {hw}"
+    if array.size and int(array.max()) > NUM_CLASSES - 1:
+        return f"{name} holds label id {int(array.max())} (NYU40 ids are 0..{NUM_CLASSES - 1})"
+    return None
+
+
+def load_keyframes(stamps: Sequence[int], frames: FrameStore, labels: FrameStore, sets: Sequence[str]):
+    """(stamps, images, label sets, ground truths, problems) of the keyframes whose stored arrays all fit.
+
+    Every array is checked against its keyframe's colour image (size, dtype, label ids): one wrong-size
+    Y* or Y^MC (a bad message stored earlier) leaves its keyframe out of this and every later round
+    instead of failing them. problems names each keyframe left out and why.
+    """
+    kept, images, gts, problems = [], [], [], []
+    label_sets: dict[str, list[np.ndarray]] = {n: [] for n in ["pt", *sets]}
+    for s in stamps:
+        try:
+            rgb = frames.get(s, "rgb")
+            arrays = {"pt": frames.get(s, "pt"), **{n: labels.get(s, n) for n in sets}}
+            gt = frames.get(s, "gt") if frames.has(s, "gt") else None
+        except (KeyError, ValueError, OSError) as exc:
+            problems.append(f"keyframe {s} ns: {exc}")
+            continue
+        problem = _array_problem("rgb", rgb, None) or next(
+            (p for n, a in (*arrays.items(), *((("gt", gt),) if gt is not None else ()))
+             if (p := _array_problem(n, a, rgb.shape[:2]))), None)
+        if problem:
+            problems.append(f"keyframe {s} ns: {problem}")
+            continue
+        kept.append(s)
+        images.append(rgb)
+        gts.append(gt)
+        for n, a in arrays.items():
+            label_sets[n].append(a)
+    return kept, images, label_sets, gts, problems
+
+
+def _test_pair(test: FrameStore, stamp: int, log: Callable[[str], None]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    try:
+        rgb, gt = test.get(stamp, "rgb"), test.get(stamp, "gt")
+    except (KeyError, ValueError, OSError) as exc:
+        log(f"test frame {stamp} ns left out: {exc}")
+        return None, None
+    problem = _array_problem("rgb", rgb, None) or _array_problem("gt", gt, rgb.shape[:2])
+    if problem:
+        log(f"test frame {stamp} ns left out: {problem}")
+        return None, None
+    return rgb, gt
+
+
 def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameStore, source_model, cfg: TrainerConfig,
               out: Path, *, report_dir: Path | None = None, config: Mapping[str, Any] | None = None,
               log: Callable[[str], None] = print) -> RoundResult:
@@ -269,11 +375,11 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
 
     t_round = time.perf_counter()
     sets = cfg.label_sets(rnd.final)
-    stamps = complete_keyframes(rnd, frames, labels, sets)
-    images = [frames.get(s, "rgb") for s in stamps]
-    label_sets: dict[str, list[np.ndarray]] = {"pt": [frames.get(s, "pt") for s in stamps]}
-    label_sets.update({n: [labels.get(s, n) for s in stamps] for n in sets})
-    gts = [frames.get(s, "gt") if frames.has(s, "gt") else None for s in stamps]
+    stamps, images, label_sets, gts, skipped = load_keyframes(complete_keyframes(rnd, frames, labels, sets), frames,
+                                                              labels, sets)
+    if skipped:
+        log(f"round {rnd.index}: {len(skipped)} keyframes skipped, their stored arrays do not fit "
+            f"(first: {skipped[0]})")
     log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete ({', '.join(['pt', *sets])})")
 
     report: dict[str, Any] = {}
@@ -306,9 +412,10 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
     test_stamps = test.stamps("rgb", "gt")
     t0 = time.perf_counter()
     # evaluate_models reads only rgb and semantic_gt of a frame: depth and intrinsics are placeholders.
+    # A test frame whose stored arrays do not fit is left out, as a keyframe is.
     test_frames = (Frame(s, rgb, np.zeros(rgb.shape[:2], np.float32),
-                         CameraIntrinsics(rgb.shape[1], rgb.shape[0], 1.0, 1.0, 0.0, 0.0), semantic_gt=test.get(s, "gt"))
-                   for s in test_stamps for rgb in (test.get(s, "rgb"),))
+                         CameraIntrinsics(rgb.shape[1], rgb.shape[0], 1.0, 1.0, 0.0, 0.0), semantic_gt=gt)
+                   for s in test_stamps for rgb, gt in (_test_pair(test, s, log),) if rgb is not None)
     evaluation = evaluate_models({s: Predictor(m, device=cfg.device) for s, m in models.items()}, test_frames,
                                  figure_rows=cfg.figure_rows, figure_every=max(1, len(test_stamps) // cfg.figure_rows))
     timing["evaluate"] = time.perf_counter() - t0

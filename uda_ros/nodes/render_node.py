@@ -29,7 +29,8 @@ from uda_ros.frames import CameraIntrinsics
 from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS,
                            TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
-from uda_ros.graph.rounds import KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler, SequenceInfo
+from uda_ros.graph.rounds import (KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler, SequenceInfo,
+                                  parse_round_status)
 from uda_ros.io import image_codec as codec
 from uda_ros.mapping.label_renderer import LabelRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
@@ -108,7 +109,8 @@ class RenderNode(Node):
         self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
 
     def _on_status(self, raw: bytes) -> None:
-        self.trainer_status = json.loads(rc.decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
+        # Checked here (ValueError: skipped by guarded): a malformed latched status must not reach the round loop.
+        self.trainer_status = parse_round_status(rc.decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
         self._wake.set()
 
     def _on_info(self, topic: str):

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from uda_ros.constants import NYU40_PALETTE
 from uda_ros.errors import InputError
+from uda_ros.graph import rounds
 from uda_ros.graph.sync import StampRejected
 from uda_ros.io import image_codec as codec
 
@@ -153,33 +154,69 @@ class WarnOnce:
         self._node, self._period = node, period_s
         self._last: dict[str, float] = {}
         self.counts: dict[str, int] = {}
+        self.kind_counts: dict[str, int] = {}
         self._lock = threading.Lock()
+
+    def _due(self, topic: str, text: str) -> tuple[bool, int, int]:
+        """(log it now, count on the topic, count of this kind) for one more problem."""
+        kind = re.sub(r"\d+", "#", text)
+        with self._lock:
+            n = self.counts[topic] = self.counts.get(topic, 0) + 1
+            k = self.kind_counts[kind] = self.kind_counts.get(kind, 0) + 1
+            now = time.monotonic()
+            if now - self._last.get(kind, -1e9) < self._period:
+                return False, n, k
+            self._last[kind] = now
+        return True, n, k
 
     def __call__(self, topic: str, text: str) -> None:
         if not text.startswith(topic):
             text = f"{topic}: {text}"
-        kind = re.sub(r"\d+", "#", text)
-        with self._lock:
-            n = self.counts[topic] = self.counts.get(topic, 0) + 1
-            now = time.monotonic()
-            if now - self._last.get(kind, -1e9) < self._period:
-                return
-            self._last[kind] = now
-        self._node.get_logger().warning(f"{text} [{n} skipped on this topic so far]")
+        due, n, _ = self._due(topic, text)
+        if due:
+            self._node.get_logger().warning(f"{text} [{n} skipped on this topic so far]")
+
+    def error(self, topic: str, exc: BaseException, what: str = "message skipped") -> None:
+        """An unexpected exception: its traceback the first time this kind happens, then throttled lines."""
+        text = f"{topic}: {what} after an unexpected error ({type(exc).__name__}: {exc})"
+        where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
+        kind = text + "".join(f" {f.filename}:{f.lineno}" for f in where)
+        due, n, k = self._due(topic, kind)
+        if not due:
+            return
+        detail = ":\n" + "".join(traceback.format_exception(exc)).rstrip() if k == 1 else ""
+        self._node.get_logger().error(f"{text} [{k} times so far, {n} skipped on this topic]{detail}")
 
 
 def guarded(node: Node, warn: WarnOnce, topic: str, fn: Callable[..., None]) -> Callable[..., None]:
-    """A subscription (or timer) callback that skips and reports bad messages instead of raising into the executor."""
+    """A subscription (or timer) callback that skips and reports bad messages instead of raising into the executor.
+
+    Bad input (InputError, StampRejected, ValueError) is a throttled one-line warning; any other exception
+    is a throttled error whose traceback is logged the first time only. The message is skipped either way.
+    """
 
     def callback(*msg: Any) -> None:
         try:
             fn(*msg)
         except (InputError, StampRejected, ValueError) as exc:
             warn(topic, str(exc))
-        except Exception:  # noqa: BLE001 - one message must never take a robot's node down
-            node.get_logger().error(f"{topic}: message skipped after an unexpected error:\n{traceback.format_exc()}")
+        except Exception as exc:  # noqa: BLE001 - one message must never take a robot's node down
+            warn.error(topic, exc)
 
     return callback
+
+
+def json_object(raw: bytes, topic: str, fields: Mapping[str, type | tuple[type, ...]], *,
+                required: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A std_msgs/String holding a JSON object, checked (graph.rounds.json_object); InputError naming the topic.
+
+    So a malformed latched state message (e.g. "[1, 2]") is skipped where it arrives instead of breaking
+    the timer or worker that reads the state later.
+    """
+    try:
+        return rounds.json_object(decode(raw, codec.STRING, topic).data, fields, required=required)
+    except ValueError as exc:
+        raise InputError(f"{topic}: {exc}") from None
 
 
 # --- main ----------------------------------------------------------------------------------------------
@@ -192,18 +229,43 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     in half), and the context stays valid until the node's close() (stop workers, write final
     files) has run, so close() can still log and publish.
     Bad parameters (InputError) end the process with one line and exit status 2, like the CLI.
+    A callback that raises (one not wrapped in guarded(), e.g. a timer) is logged, throttled, and the
+    node goes on. A worker thread that dies of an exception takes the node down: it is logged with its
+    traceback and the process exits with status 1 within a fraction of a second, so that
+    scripts/run_graph.sh reports the node instead of waiting for its timeout.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    died: list[str] = []
     node = None
+
+    def thread_died(hook: threading.ExceptHookArgs) -> None:
+        if hook.exc_type is SystemExit:
+            return
+        name = hook.thread.name if hook.thread is not None else "thread"
+        detail = "".join(traceback.format_exception(hook.exc_type, hook.exc_value, hook.exc_traceback)).rstrip()
+        died.append(name)
+        text = f"worker thread {name} died ({hook.exc_type.__name__}: {hook.exc_value}); stopping the node:\n{detail}"
+        if node is not None:
+            node.get_logger().fatal(text)
+        else:
+            print(text, file=sys.stderr)
+        stop.set()
+
+    previous_hook = threading.excepthook
+    threading.excepthook = thread_died
     try:
         node = node_factory()
+        warn = WarnOnce(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # noqa: BLE001 - an unguarded callback (timer, service) must not end the node
+                warn.error("callback", exc, what="callback skipped")
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -214,3 +276,6 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        threading.excepthook = previous_hook
+    if died:
+        sys.exit(1)

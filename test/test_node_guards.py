@@ -1,0 +1,179 @@
+"""One message never stops a node: guarded callbacks, throttled logs, JSON state schemas, dying worker threads,
+stored arrays checked before training. Fast: no node graph (test_nodes_faults.py has the DDS ones)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uda_ros.errors import InputError
+from uda_ros.graph.rounds import Round, SequenceInfo, load_keyframes, parse_round_status
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class FakeLogger:
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def warning(self, text: str) -> None:
+        self.lines.append(("warning", text))
+
+    def error(self, text: str) -> None:
+        self.lines.append(("error", text))
+
+
+class FakeNode:
+    def __init__(self) -> None:
+        self.logger = FakeLogger()
+
+    def get_logger(self) -> FakeLogger:
+        return self.logger
+
+
+def test_bad_and_unexpected_messages_are_logged_throttled_with_a_count_and_one_traceback(monkeypatch):
+    from uda_ros.nodes import ros_convert as rc
+
+    node = FakeNode()
+    warn = rc.WarnOnce(node, period_s=60.0)
+    calls = []
+
+    def handler(value):
+        calls.append(value)
+        if value == "bad":
+            raise InputError("/t: frame at 12 ns is bad")
+        if value == "bug":
+            raise KeyError("no such key")
+
+    cb = rc.guarded(node, warn, "/t", handler)
+    for _ in range(100):
+        cb("bad")
+        cb("bug")
+    cb("fine")
+    assert len(calls) == 201  # every message reached the handler; none stopped it
+    lines = node.logger.lines
+    assert len(lines) == 2, lines  # one line per kind within the period, not 200
+    (w_level, w_text), (e_level, e_text) = lines
+    assert w_level == "warning" and "frame at 12 ns is bad" in w_text and "[1 skipped" in w_text
+    assert e_level == "error" and "KeyError" in e_text and "Traceback" in e_text
+    clock = [time.monotonic() + 120.0]
+    monkeypatch.setattr(rc.time, "monotonic", lambda: clock[0])
+    cb("bug")
+    assert len(lines) == 3 and "[101 times so far, 201 skipped on this topic]" in lines[-1][1] and "Traceback" not in lines[-1][1]
+    assert warn.counts["/t"] == 201
+
+
+def test_json_state_topics_are_schema_checked():
+    from uda_ros.io import image_codec as codec
+    from uda_ros.nodes import ros_convert as rc
+
+    for text in ("[1, 2]", '{"round": 0}', '{"round": "0", "state": "done"}', '{"round": 0, "state": "lost"}',
+                 '{"round": true, "state": "done"}', "not json"):
+        with pytest.raises(ValueError):
+            parse_round_status(text)
+    assert parse_round_status('{"round": 2, "state": "training", "keyframes": 5}')["round"] == 2
+    for text in ("[1, 2]", '{"frames": "ten"}', '{"has_semantic_gt": "yes"}'):
+        with pytest.raises(ValueError, match="not a sequence description"):
+            SequenceInfo.from_json(text)
+    for text in ("[1, 2]", '{"index": 0, "keyframes": [3, 2], "final": false}',
+                 '{"index": 0, "keyframes": ["a"], "final": false}', '{"index": 0, "keyframes": [1], "final": "no"}',
+                 '{"index": 0, "keyframes": [1], "final": false, "voxel_size": "5cm"}'):
+        with pytest.raises(ValueError, match="not a round announcement"):
+            Round.from_json(text)
+    good = Round(1, (5, 7), True, "map.npz", 3, 0.05)
+    assert Round.from_json(good.to_json()) == good
+    raw = rc.string("[1, 2]")
+    with pytest.raises(InputError, match="/uda/x: expected a JSON object"):
+        rc.json_object(raw, "/uda/x", {"a": int})
+    assert rc.json_object(rc.string('{"a": 1}'), "/uda/x", {"a": int}) == {"a": 1}
+    assert codec.STRING
+
+
+def test_the_trainer_leaves_out_keyframes_whose_stored_arrays_do_not_fit(tmp_path):
+    from uda_ros.graph.frame_store import FrameStore
+
+    frames, labels = FrameStore(tmp_path / "frames"), FrameStore(tmp_path / "labels")
+    for s in (1, 2, 3, 4):
+        frames.put_many(s, {"rgb": np.zeros((12, 16, 3), np.uint8), "pt": np.ones((12, 16), np.uint8)})
+        labels.put(s, "mc", np.ones((12, 16), np.uint8))
+    labels.put(2, "mc", np.ones((6, 8), np.uint8))  # a wrong-size Y^MC message was stored
+    frames.put(3, "pt", np.full((12, 16), 255, np.uint8))  # label id outside NYU40
+    frames.put(4, "gt", np.ones((12, 17), np.uint8))
+    stamps, images, sets, gts, problems = load_keyframes([1, 2, 3, 4], frames, labels, ["mc"])
+    assert stamps == [1] and len(images) == 1 and len(sets["pt"]) == len(sets["mc"]) == 1 and gts == [None]
+    assert len(problems) == 3
+    assert "keyframe 2 ns: mc is uint8 (6, 8), its colour image (12, 16)" in problems[0]
+    assert "label id 255" in problems[1] and "gt" in problems[2]
+
+
+# --- the node main loop (rclpy in a subprocess: its init and signal handlers are process-wide) -----------------
+
+
+NODE = textwrap.dedent('''
+    import sys, threading, time
+    from rclpy.node import Node
+    from uda_ros.nodes import ros_convert as rc
+
+    class Probe(Node):
+        def __init__(self):
+            super().__init__("guard_probe")
+            self.create_timer(0.05, self.tick)  # not guarded: raises every time
+            if sys.argv[1] == "worker":
+                threading.Thread(target=self.work, daemon=True, name="worker").start()
+            print("up", flush=True)
+
+        def tick(self):
+            raise RuntimeError("timer bug")
+
+        def work(self):
+            time.sleep(0.5)
+            raise OSError(28, "No space left on device")
+
+    rc.run(Probe)
+''')
+
+
+def _probe(tmp_path: Path, mode: str) -> subprocess.Popen:
+    script = tmp_path / "probe.py"
+    script.write_text(NODE)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp", "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "41")}
+    return subprocess.Popen([sys.executable, str(script), mode], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.ros
+def test_a_worker_thread_that_dies_takes_its_node_down_with_exit_1(tmp_path):
+    proc = _probe(tmp_path, "worker")
+    t0 = time.monotonic()
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out
+    assert time.monotonic() - t0 < 30
+    assert "worker thread worker died (OSError" in out and "No space left on device" in out
+    assert out.count("timer bug") >= 1 and out.count("Traceback") <= 3  # the timer's traceback once, not per tick
+
+
+@pytest.mark.ros
+def test_an_unguarded_timer_that_raises_does_not_stop_the_node(tmp_path):
+    proc = _probe(tmp_path, "timer")
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        time.sleep(2.0)  # about 40 failing ticks
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "callback skipped after an unexpected error (RuntimeError: timer bug)" in out
+    assert out.count("Traceback") == 1, out

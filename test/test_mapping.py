@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 
 import numpy as np
 import open3d.core as o3c
 import pytest
+from scipy import ndimage
 from mapping_scenes import DEFAULT_INTRINSICS, SyntheticRoom
 
 from uda_ros.errors import InputError
 from uda_ros.eval.metrics import ConfusionMatrix
 from uda_ros.frames import CameraIntrinsics
-from uda_ros.mapping.config import MapConfig
+from uda_ros.mapping.config import MapConfig, RenderConfig
 from uda_ros.mapping.label_renderer import LabelRenderer, trilinear_vote
 from uda_ros.mapping.reference_renderer import ReferenceRenderer
 from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
@@ -404,3 +406,51 @@ def test_reference_renderer_rebuilds_after_new_frames(frames):
         tsdf.integrate_frame(f, f.semantic_gt)
     second = ref.render(DEFAULT_INTRINSICS, frames[20].pose)
     assert (second.depth > 0).mean() > (first.depth > 0).mean()
+
+
+# ------------------------------------------------------------------ Y^MC fill
+
+
+@pytest.fixture(scope="module")
+def partial_map(frames) -> SemanticTSDF:
+    """A map of the first 6 frames: later views see its edge, so Y^MC has holes to fill."""
+    return build(frames[:6])
+
+
+def test_fill_none_is_the_unfilled_renderer_exactly(partial_map, frames):
+    # Digest of the labels that the renderer gave before the fill existed (commit 1107441), on the same views.
+    digest = hashlib.sha256()
+    for f in frames[::4]:
+        digest.update(LabelRenderer(partial_map, RenderConfig(fill="none")).render(f.intrinsics, f.pose).labels.tobytes())
+    assert digest.hexdigest() == "bd05ce817eda112dfe5e0ec736693f8b1e498402348a13a7d33ea36083fb10e2"
+
+
+def test_fill_nearest_labels_every_pixel_from_its_nearest_hit(partial_map, frames):
+    holes_seen = 0
+    for f in frames[::4]:
+        plain = LabelRenderer(partial_map, RenderConfig(fill="none")).render(f.intrinsics, f.pose)
+        dense = LabelRenderer(partial_map).render(f.intrinsics, f.pose)
+        np.testing.assert_array_equal(dense.hit, plain.labels > 0)
+        np.testing.assert_array_equal(plain.hit, dense.hit)
+        if not dense.hit.any():
+            assert not dense.labels.any()  # nothing in view: nothing to fill from
+            continue
+        np.testing.assert_array_equal(dense.labels[dense.hit], plain.labels[dense.hit])
+        assert dense.labels.all()
+        holes = ~dense.hit
+        holes_seen += int(holes.sum())
+        # Each filled pixel took the label of a hit whose distance is within a chamfer step of the nearest hit's.
+        dist, (iy, ix) = ndimage.distance_transform_edt(holes, return_indices=True)
+        same = dense.labels[holes] == plain.labels[iy[holes], ix[holes]]
+        assert same.mean() > 0.95  # the rest lie where two classes' hits are about equally near
+        ys, xs = np.nonzero(holes & (dense.labels != plain.labels[iy, ix]))
+        for y, x in zip(ys[::20], xs[::20]):
+            cand = np.argwhere(dense.hit & (plain.labels == dense.labels[y, x]))
+            assert np.min(np.hypot(cand[:, 0] - y, cand[:, 1] - x)) <= dist[y, x] * 1.09 + 1.0
+    assert holes_seen > 10_000
+
+
+def test_fill_nearest_raises_oracle_render_miou_over_holes(partial_map, frames):
+    views = frames[8:24:4]
+    plain = render_miou(LabelRenderer(partial_map, RenderConfig(fill="none")), views)
+    assert render_miou(LabelRenderer(partial_map), views) > plain

@@ -1,11 +1,13 @@
 """End-to-end `uda-ros adapt` on small simulated target scenes (shared/CONTRACT.md sections 3-4)."""
 
+import itertools
 import json
 
 import pytest
 
 from uda_ros.cli.main import main
 from uda_ros.constants import STRATEGIES, TOPIC_SEMANTIC_GT
+from uda_ros.io.bag_reader import BagReader
 from uda_ros.sim.config import SimConfig
 from uda_ros.sim.generate import write_sim_bag
 
@@ -25,12 +27,13 @@ def test_oracle_labels_give_multiview_labels_above_85(sim_bag, tmp_path):
     report = json.loads((run / "report.json").read_text())
     assert report["pseudo_labels"]["pt"] == pytest.approx(100.0)
     # Window panes give the structured-light sensor no depth (as real glass), so the map holds only
-    # their frames and sills and Y^MC leaves the panes 0: window is the one class well below the rest.
+    # their frames and sills; the nearest-hit fill labels the panes from those (with --mc-fill none
+    # window was the one class below 60), so every class is now well rendered.
     per_class = report["per_class"]["pseudo_labels"]["mc"]
-    assert per_class.pop("window") < 60.0
     assert min(per_class.values()) >= 70.0
+    assert report["coverage"]["mc_hit"] < 0.99
     assert report["pseudo_labels"]["mc"] >= 85.0
-    assert report["frames"] == {"adapt": 240, "test": 60, "integrated": 240}
+    assert report["frames"] == {"adapt": 240, "test": 60, "integrated": 240, "scored": 240}
     assert set(report["adapted"]) == {"pt"}
 
 
@@ -61,3 +64,33 @@ def test_unknown_strategy_is_rejected(tmp_path, capsys):
     write_sim_bag(SimConfig(domain="target", seed=103, frames=4, width=160, height=120), bag)
     assert main(["adapt", str(bag), "--strategies", "pt,xx", "--out", str(tmp_path / "run")]) == 2
     assert "xx" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def dropout_bag(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bags") / "dropout"
+    write_sim_bag(SimConfig(domain="target", seed=103, frames=60, width=160, height=120, pose_dropout=0.1), out)
+    return out
+
+
+def test_frames_without_pose_are_scored_for_no_set(dropout_bag, tmp_path):
+    # Oracle Y*: every set would be 100 % on posed frames; a pose-less frame's all-0 Y^MC counted as wrong
+    # would pull Y^MC down by its share of the frames.
+    runs = {}
+    for fill in ("nearest", "none"):
+        runs[fill] = tmp_path / fill
+        assert main(["adapt", str(dropout_bag), "--labels-topic", TOPIC_SEMANTIC_GT, "--strategies", "pt,mc",
+                     "--epochs", "1", "--mc-fill", fill, "--out", str(runs[fill])]) == 0
+    dense, holes = (json.loads((runs[f] / "report.json").read_text()) for f in ("nearest", "none"))
+    assert dense["frames"]["adapt"] == 48
+    posed = sum(f.pose is not None for f in itertools.islice(BagReader(dropout_bag), 48))
+    assert 0 < posed < 48
+    assert dense["frames"]["scored"] == holes["frames"]["scored"] == posed
+    assert dense["pseudo_labels"]["pt"] == pytest.approx(100.0)
+    assert dense["config"]["mc_fill"] == "nearest" and holes["config"]["mc_fill"] == "none"
+    assert dense["coverage"]["mc_hit"] == holes["coverage"]["mc_hit"] < 1.0
+    assert dense["pseudo_labels"]["mc"] > holes["pseudo_labels"]["mc"] >= 80.0
+    assert set(dense["pseudo_labels_oracle"]) == {"ir_g", "ir_i"}
+    purity = dense["instance_purity"]
+    assert purity["pt"]["purity"] == pytest.approx(100.0) and purity["pt"]["wrong"] == 0.0
+    assert purity["mc"]["instances"] == purity["pt"]["instances"] > 0

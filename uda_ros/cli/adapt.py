@@ -8,6 +8,7 @@ from pathlib import Path
 
 from uda_ros.constants import STRATEGIES
 from uda_ros.errors import InputError
+from uda_ros.mapping.config import MC_FILL_MODES, RenderConfig
 
 HELP = "adapt the model to a bag (PT, MC, IR_G, IR_I, IR_GI) and write RUNDIR/report.json"
 
@@ -26,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batchnorm", choices=("frozen", "train"), default="frozen",
                    help="BatchNorm statistics while fine-tuning: frozen (default; batch 4 of one room's frames is "
                         "one view's statistics) or train (updated per batch)")
+    p.add_argument("--mc-fill", choices=MC_FILL_MODES, default=RenderConfig.fill,
+                   help="Y^MC pixels without a map hit: nearest (default: the class of the nearest pixel with a hit, "
+                        "as the paper's reference renderer) or none (left 0, no information)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     p.add_argument("--train-workers", type=int, default=0, metavar="N",
                    help="processes fine-tuning strategies side by side (default 0: one per strategy up to one "
@@ -49,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, labels_topic=args.labels_topic,
         model=args.model, epochs=args.epochs, device=args.device, seed=args.seed,
-        freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers,
+        freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers, mc_fill=args.mc_fill,
     )
     report = run_adapt(cfg)
     summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}

@@ -41,10 +41,15 @@ def render_markdown(report: dict[str, Any], figures: list[str]) -> str:
     if cfg:
         lines += [f"- adapt bag: `{cfg.get('bag')}`", f"- test bag: `{cfg.get('test_bag') or '(last 20% of the adapt bag)'}`",
                   f"- voxel size: {cfg.get('voxel_size')} m, segmenter: {cfg.get('segmenter')}, "
-                  f"Y* from: {cfg.get('labels_topic') or 'network ' + str(cfg.get('model'))}", ""]
+                  f"Y* from: {cfg.get('labels_topic') or 'network ' + str(cfg.get('model'))}, "
+                  f"Y^MC fill: {cfg.get('mc_fill', 'none')}", ""]
     frames = report.get("frames", {})
     lines += [f"Frames: {frames.get('adapt', 0)} adapt, {frames.get('test', 0)} test, "
-              f"{frames.get('integrated', 0)} integrated into the map.", ""]
+              f"{frames.get('integrated', 0)} integrated into the map, {frames.get('scored', 0)} scored (posed)."]
+    if "coverage" in report:
+        rest = " (the rest filled from the nearest hit)" if cfg.get("mc_fill") == "nearest" else ""
+        lines += [f"Y^MC from a real map hit: {100.0 * report['coverage'].get('mc_hit', 0.0):.1f} % of scored pixels{rest}."]
+    lines += [""]
     for key, title in SECTION_TITLES.items():
         section = report.get(key) or {}
         if not section:
@@ -54,6 +59,18 @@ def render_markdown(report: dict[str, Any], figures: list[str]) -> str:
         lines += [f"## {title}", "", "| " + " | ".join(s.upper() for s, _ in rows) + " |",
                   "|" + "---:|" * len(rows),
                   "| " + " | ".join((f"**{v:.1f}**" if v == best else f"{v:.1f}") for _, v in rows) + " |", ""]
+    oracle = report.get("pseudo_labels_oracle") or {}
+    if oracle:
+        lines += ["Upper bound with ground-truth instance masks (oracle segmenter; uses ground truth, not a result): "
+                  + ", ".join(f"{s.upper()} {v:.1f}" for s, v in _ordered(oracle)), ""]
+    purity = report.get("instance_purity") or {}
+    if purity:
+        rows = _ordered({s: v["purity"] for s, v in purity.items()})
+        lines += ["## Instance purity (ground-truth instances, %)", "",
+                  "| | " + " | ".join(s.upper() for s, _ in rows) + " |", "|---|" + "---:|" * len(rows),
+                  "| purity (area-weighted) | " + " | ".join(f"{purity[s]['purity']:.1f}" for s, _ in rows) + " |",
+                  "| instances with a wrong majority | " + " | ".join(f"{purity[s]['wrong']:.1f}" for s, _ in rows) + " |",
+                  ""]
     timing = report.get("timing_s", {})
     if timing:
         lines += ["## Timing (s)", "", "| " + " | ".join(timing) + " |", "|" + "---:|" * len(timing),

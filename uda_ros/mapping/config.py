@@ -7,6 +7,8 @@ from typing import Literal
 
 UpdateRule = Literal["log_likelihood", "count"]
 EvidenceDtype = Literal["float16", "float32"]
+McFill = Literal["nearest", "none"]
+MC_FILL_MODES: tuple[str, ...] = ("nearest", "none")
 
 
 @dataclass(frozen=True)
@@ -64,3 +66,16 @@ class MapConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How Y^MC is rendered from the map (docs/MAPPING.md, "Y^MC rendering")."""
+
+    #: Pixels without a map hit: "nearest" takes the class of the nearest pixel with a hit (the paper's
+    #: reference renderer, so Y^MC is dense); "none" leaves them 0 (no information).
+    fill: McFill = "nearest"
+
+    def __post_init__(self) -> None:
+        if self.fill not in MC_FILL_MODES:
+            raise ValueError(f"RenderConfig: fill must be one of {', '.join(MC_FILL_MODES)}, got {self.fill!r}")

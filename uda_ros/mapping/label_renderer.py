@@ -5,7 +5,9 @@ For each pixel, Open3D's VoxelBlockGrid.ray_cast marches the ray (pixel (u, v) -
 among voxels with weight >= MapConfig.min_weight, and reports the 8 voxels around the hit with
 their trilinear interpolation weights. The pixel's label is a trilinear-weighted vote of those
 voxels' labels (each voxel's argmax class; voxels without evidence do not vote): the class
-with the largest summed weight wins. No hit, or no voted voxel with evidence -> 0.
+with the largest summed weight wins. No hit, or no voted voxel with evidence, is a pixel without
+a map hit: with fill "nearest" (the default, as the paper's reference renderer makes Y^MC dense)
+it takes the class of the nearest pixel that has one; with fill "none" it stays 0.
 
 Only the allocated blocks in the view frustum are passed to the ray cast (they seed Open3D's
 coarse depth-range map), after SemanticTSDF.ensure_range_fragments has sized Open3D's buffer for
@@ -17,24 +19,49 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d.core as o3c
 
 from uda_ros.frames import CameraIntrinsics
+from uda_ros.mapping.config import RenderConfig
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF, rigid_inverse, valid_pose
 
 
 @dataclass
 class RenderResult:
-    """labels (H, W) uint8 NYU40 ids (0 = no hit or no evidence); depth (H, W) float32 metres (0 = no hit)."""
+    """labels (H, W) uint8 NYU40 ids (0 = no information); depth (H, W) float32 metres (0 = no hit);
+    hit (H, W) bool: the label came from a real map hit (not from the fill)."""
 
     labels: np.ndarray
     depth: np.ndarray
+    hit: np.ndarray
 
     @classmethod
     def empty(cls, intrinsics: CameraIntrinsics) -> RenderResult:
         shape = (intrinsics.height, intrinsics.width)
-        return cls(np.zeros(shape, np.uint8), np.zeros(shape, np.float32))
+        return cls(np.zeros(shape, np.uint8), np.zeros(shape, np.float32), np.zeros(shape, bool))
+
+    @classmethod
+    def from_hits(cls, labels: np.ndarray, depth: np.ndarray, fill: str) -> RenderResult:
+        """labels with 0 where there is no hit, filled as `fill` (RenderConfig.fill) asks."""
+        hit = labels > 0
+        return cls(fill_nearest(labels, hit) if fill == "nearest" else labels, depth, hit)
+
+
+def fill_nearest(labels: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    """Every pixel outside `hit` takes the label of its nearest pixel inside it (no hit at all: unchanged).
+
+    OpenCV's 5x5 chamfer distance transform with pixel labels (0.5 ms at 320x240, against 3 ms for
+    scipy's exact Euclidean one); it numbers the seed pixels in raster order, so label k is the k-th
+    hit pixel of the image. Where two hits are almost equally near, the chamfer metric may pick the
+    other one.
+    """
+    if hit.all() or not hit.any():
+        return labels
+    _, nearest = cv2.distanceTransformWithLabels((~hit).astype(np.uint8), cv2.DIST_L2, 5,
+                                                 labelType=cv2.DIST_LABEL_PIXEL)
+    return labels[hit][nearest - 1]
 
 
 def trilinear_vote(labels: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -78,8 +105,9 @@ class LabelRenderer:
     RANGE_MAP_DOWN_FACTOR = 8  # Open3D's coarse depth-range map; 8 measured fastest at 320x240
     _FRAGMENT_SIZE = 16  # Open3D EstimateRange cuts a block's rectangle on the range map into 16x16 tiles
 
-    def __init__(self, tsdf: SemanticTSDF) -> None:
+    def __init__(self, tsdf: SemanticTSDF, cfg: RenderConfig = RenderConfig()) -> None:
         self.tsdf = tsdf
+        self.cfg = cfg
 
     def _frustum_blocks(self, intrinsics: CameraIntrinsics, extrinsic: np.ndarray) -> np.ndarray:
         """Allocated blocks whose bounding sphere meets the view frustum (near 0, far depth_max)."""
@@ -98,7 +126,7 @@ class LabelRenderer:
         return np.ascontiguousarray(keys[inside])
 
     def render(self, intrinsics: CameraIntrinsics, pose: np.ndarray | None) -> RenderResult:
-        """Y^MC at T_world_camera pose; an invalid pose or an empty map renders all zeros."""
+        """Y^MC at T_world_camera pose; an invalid pose or an empty map renders all zeros (nothing to fill from)."""
         if not valid_pose(pose) or self.tsdf.num_blocks == 0:
             return RenderResult.empty(intrinsics)
         cfg = self.tsdf.cfg
@@ -130,4 +158,4 @@ class LabelRenderer:
         labels = vote_neighbour_major(neighbours, out["interp_ratio"].numpy().reshape(-1, 8).T)
         labels = labels.reshape(intrinsics.height, intrinsics.width)
         labels[depth <= 0] = 0
-        return RenderResult(labels, np.ascontiguousarray(depth))
+        return RenderResult.from_hits(labels, np.ascontiguousarray(depth), self.cfg.fill)

@@ -6,7 +6,8 @@ It works on the extracted mesh instead of the volume:
 2. Open3D RaycastingScene rays only through every 4th pixel in u and v (pixels (4i, 4j)); a
    hit takes the label of the hit triangle's vertex with the largest barycentric weight, and
    the hit distance as depth;
-3. every other pixel copies its nearest cast pixel (nearest-neighbour upsampling).
+3. every other pixel copies its nearest cast pixel (nearest-neighbour upsampling); pixels still
+   without a label are filled as RenderConfig.fill asks, as LabelRenderer does.
 The mesh and its ray-casting scene are rebuilt lazily when the map has integrated new frames.
 """
 
@@ -17,6 +18,7 @@ import open3d as o3d
 import open3d.core as o3c
 
 from uda_ros.frames import CameraIntrinsics
+from uda_ros.mapping.config import RenderConfig
 from uda_ros.mapping.label_renderer import RenderResult
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose
 
@@ -26,8 +28,9 @@ class ReferenceRenderer:
 
     STRIDE = 4
 
-    def __init__(self, tsdf: SemanticTSDF) -> None:
+    def __init__(self, tsdf: SemanticTSDF, cfg: RenderConfig = RenderConfig()) -> None:
         self.tsdf = tsdf
+        self.cfg = cfg
         self._scene: o3d.t.geometry.RaycastingScene | None = None
         self._triangle_labels: np.ndarray | None = None  # (T, 3) vertex labels per triangle
         self._built_for: tuple[int, int] | None = None
@@ -69,4 +72,4 @@ class ReferenceRenderer:
         # Nearest cast pixel of every pixel: index round(x / s), clipped to the cast grid.
         rows = np.minimum((np.arange(intrinsics.height) + s // 2) // s, len(vs) - 1)
         cols = np.minimum((np.arange(intrinsics.width) + s // 2) // s, len(us) - 1)
-        return RenderResult(sparse_labels[np.ix_(rows, cols)], sparse_depth[np.ix_(rows, cols)])
+        return RenderResult.from_hits(sparse_labels[np.ix_(rows, cols)], sparse_depth[np.ix_(rows, cols)], self.cfg.fill)

@@ -23,10 +23,14 @@ from uda_ros.errors import InputError
 from uda_ros.frames import Frame
 from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.topics import BagTopics
+from uda_ros.mapping.config import MC_FILL_MODES, RenderConfig
 from uda_ros.pipeline.parallel_finetune import finetune_strategies
 from uda_ros.pipeline.stages import (
-    FinetuneConfig,
     evaluate_models,
+    REFINED_SETS,
+    FinetuneConfig,
+    hit_fraction,
+    instance_purity,
     label_sets_needed,
     make_refiners,
     pseudo_label_quality,
@@ -55,6 +59,7 @@ class AdaptConfig:
     adapt_fraction: float = 0.8
     grid_spacing: int = 32
     min_area_frac: float = 0.001
+    mc_fill: str = RenderConfig.fill
     figure_rows: int = 4
     topics: BagTopics = field(default_factory=BagTopics)
 
@@ -66,6 +71,8 @@ class AdaptConfig:
             raise InputError(f"--voxel-size must be > 0, got {self.voxel_size}")
         if self.epochs < 1:
             raise InputError(f"--epochs must be >= 1, got {self.epochs}")
+        if self.mc_fill not in MC_FILL_MODES:
+            raise InputError(f"--mc-fill must be one of {', '.join(MC_FILL_MODES)}, got {self.mc_fill!r}")
         if self.train_workers < 0:
             raise InputError(f"--train-workers must be >= 0, got {self.train_workers}")
 
@@ -92,7 +99,8 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
 
     from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
-    from uda_ros.mapping.semantic_tsdf import SemanticTSDF
+    from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose
+    from uda_ros.refine.refine import RefineConfig
     from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
 
@@ -138,31 +146,49 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         integrated += bool(tsdf.integrate_frame(frame, y_stars[-1]))
         clock.add("integrate", t0)
 
-    # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR.
+    # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR. A frame without a
+    # valid pose has no view of the map, so no Y^MC: it is neither trained on nor scored (for no set).
+    refine_cfg = RefineConfig(grid_spacing=cfg.grid_spacing, min_area_frac=cfg.min_area_frac)
     refiners = make_refiners(label_sets_needed(cfg.strategies), cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint,
-                             device=cfg.device, grid_spacing=cfg.grid_spacing, min_area_frac=cfg.min_area_frac)
-    renderer = LabelRenderer(tsdf)
+                             device=cfg.device, refine=refine_cfg)
+    oracles = (make_refiners(list(REFINED_SETS), "oracle", refine=refine_cfg)
+               if reader.has_instance_gt and reader.has_semantic_gt and cfg.segmenter != "oracle" else {})
+    renderer = LabelRenderer(tsdf, RenderConfig(fill=cfg.mc_fill))
     images: list[np.ndarray] = []
     gts: list[np.ndarray | None] = []
-    sets: dict[str, list[np.ndarray]] = {"pt": y_stars, "mc": [], **{n: [] for n in refiners}}
-    for frame in _take(reader, adapt_idx, "render+refine"):
+    instances: list[np.ndarray | None] = []
+    hits: list[np.ndarray] = []
+    sets: dict[str, list[np.ndarray]] = {"pt": [], "mc": [], **{n: [] for n in refiners}}
+    oracle_sets: dict[str, list[np.ndarray]] = {n: [] for n in oracles}
+    for i, frame in enumerate(_take(reader, adapt_idx, "render+refine")):
+        if not valid_pose(frame.pose):
+            continue
         t0 = time.perf_counter()
-        # No pose, no view of the map: an all-unlabeled Y^MC, from which training learns nothing.
-        y_mc = (renderer.render(frame.intrinsics, frame.pose).labels if frame.pose is not None
-                else np.zeros(frame.rgb.shape[:2], np.uint8))
+        rendered = renderer.render(frame.intrinsics, frame.pose)
+        y_mc = rendered.labels
+        sets["pt"].append(y_stars[i])
         sets["mc"].append(y_mc)
+        hits.append(rendered.hit)
         clock.add("render", t0)
         t0 = time.perf_counter()
         for name, refine in refiners.items():
             sets[name].append(refine(frame, y_mc))
         clock.add("refine", t0)
+        for name, refine in oracles.items():
+            oracle_sets[name].append(refine(frame, y_mc))
         images.append(frame.rgb)
         gts.append(frame.semantic_gt)
+        instances.append(frame.instance_gt)
 
     report: dict[str, Any] = {}
     per_class: dict[str, dict] = {"pseudo_labels": {}, "adapted": {}}
-    if all(g is not None for g in gts):
+    scored = bool(gts) and all(g is not None for g in gts)
+    if scored:
         report["pseudo_labels"], per_class["pseudo_labels"] = pseudo_label_quality(sets, gts)
+        if oracle_sets:
+            report["pseudo_labels_oracle"], _ = pseudo_label_quality(oracle_sets, gts)
+        if all(x is not None for x in instances):
+            report["instance_purity"] = instance_purity(sets, instances, gts)
 
     # One copy of the source model fine-tuned per strategy; every model evaluated on the test frames.
     models = {"pt": source_model}
@@ -182,7 +208,9 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     clock.seconds["total"] = time.perf_counter() - t_total
 
     report["per_class"] = per_class
-    report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": integrated}
+    report["frames"] = {"adapt": len(adapt_idx), "test": evaluation.frames, "integrated": integrated,
+                        "scored": len(gts) if scored else 0}
+    report["coverage"] = {"mc_hit": hit_fraction(hits, gts)}
     report["config"] = _config_dict(cfg, model_path, model_meta)
     report["timing_s"] = {k: round(v, 2) for k, v in clock.seconds.items()}
     write_run_report(cfg.out, report, images=images, label_sets=sets, gts=gts, evaluation=evaluation,

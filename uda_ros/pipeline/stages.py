@@ -13,8 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from uda_ros.constants import NUM_CLASSES
 from uda_ros.eval.metrics import ConfusionMatrix
 from uda_ros.frames import Frame
+from uda_ros.refine.refine import RefineConfig
 
 #: Which pseudo-label sets each strategy trains on (pt trains on nothing).
 TRAINING_LABELS: dict[str, tuple[str, ...]] = {"mc": ("mc",), "ir_g": ("ir_g",), "ir_i": ("ir_i",),
@@ -48,7 +50,7 @@ RefineFn = Callable[[Frame, np.ndarray], np.ndarray]
 
 
 def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_checkpoint: Path | None = None,
-                  device: str = "cpu", grid_spacing: int = 32, min_area_frac: float = 0.001,
+                  device: str = "cpu", refine: RefineConfig = RefineConfig(),
                   segmenter_options: Mapping[str, object] | None = None) -> dict[str, RefineFn]:
     """{"ir_g": fn(frame, y_mc) -> Y^IR, "ir_i": ...} for the requested refined label sets.
 
@@ -57,13 +59,13 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
     sets = [s for s in sets if s in REFINED_SETS]
     if not sets:
         return {}
-    from uda_ros.refine.refine import RefineConfig, refine_grid, refine_informed
+    from uda_ros.refine.refine import refine_grid, refine_informed
     from uda_ros.refine.segmenters import make_segmenter
 
     kwargs = {"checkpoint": sam_checkpoint, "device": device} if segmenter == "sam" else {}
     kwargs.update(segmenter_options or {})
     seg = make_segmenter(segmenter, **kwargs)
-    rcfg = RefineConfig(grid_spacing=grid_spacing, min_area_frac=min_area_frac)
+    rcfg = refine
     fns = {"grid": refine_grid, "informed": refine_informed}
 
     def bind(fn) -> RefineFn:
@@ -148,6 +150,42 @@ def pseudo_label_quality(label_sets: Mapping[str, list[np.ndarray]], gts: list[n
         miou[name] = round(cm.miou(), 2)
         per_class[name] = cm.per_class()
     return miou, per_class
+
+
+def instance_purity(label_sets: Mapping[str, list[np.ndarray]], instances: list[np.ndarray], gts: list[np.ndarray]
+                    ) -> dict[str, dict[str, float]]:
+    """Per label set, how whole the ground-truth instances are (a diagnostic of what refinement can fix).
+
+    Counted per (frame, instance) with ground-truth class 1..40 (instance id 0 = none; the true
+    class is the instance's majority ground truth): "purity" is the area-weighted share of instance
+    pixels holding the instance's majority label (0 counts as a label), "wrong" the share of
+    instances whose majority label is not the true class, both in percent. Refinement paints one
+    class per mask, so it can raise purity but cannot fix an instance that is wrong as a whole.
+    """
+    n = NUM_CLASSES
+    totals = {name: np.zeros(3, np.int64) for name in label_sets}  # majority pixels, area, wrong instances
+    count = 0
+    for i, (inst, gt) in enumerate(zip(instances, gts, strict=True)):
+        ids, inv = np.unique(inst.ravel(), return_inverse=True)
+        true_counts = np.bincount(inv * n + np.clip(gt.ravel(), 0, n - 1), minlength=ids.size * n).reshape(-1, n)
+        true_counts[:, 0] = 0
+        keep = (ids > 0) & (true_counts.max(1) > 0)
+        true_class = true_counts.argmax(1)[keep]
+        count += int(keep.sum())
+        for name, labels in label_sets.items():
+            c = np.bincount(inv * n + labels[i].ravel(), minlength=ids.size * n).reshape(-1, n)[keep]
+            totals[name] += (int(c.max(1).sum()), int(c.sum()), int((c.argmax(1) != true_class).sum()))
+    return {name: {"purity": round(100.0 * t[0] / max(t[1], 1), 2), "wrong": round(100.0 * t[2] / max(count, 1), 2),
+                   "instances": count} for name, t in totals.items()}
+
+
+def hit_fraction(hits: list[np.ndarray], gts: list[np.ndarray | None]) -> float:
+    """Share of scored pixels (ground truth 1..40, or every pixel without ground truth) with a real map hit."""
+    hit = total = 0
+    for h, gt in zip(hits, gts, strict=True):
+        scored = h if gt is None else h[(gt >= 1) & (gt < NUM_CLASSES)]
+        hit, total = hit + int(np.count_nonzero(scored)), total + scored.size
+    return round(hit / total, 4) if total else 0.0
 
 
 def write_run_report(out: Path, report: dict, *, images: list[np.ndarray], label_sets: Mapping[str, list[np.ndarray]],

@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "test")]
 
 from uda_ros.eval.metrics import ConfusionMatrix
-from uda_ros.mapping.config import MapConfig
-from uda_ros.mapping.label_renderer import LabelRenderer
+from uda_ros.mapping.config import MapConfig, RenderConfig
+from uda_ros.mapping.label_renderer import LabelRenderer, fill_nearest
 from uda_ros.mapping.reference_renderer import ReferenceRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
 
@@ -178,6 +178,20 @@ def main() -> None:
         print(f"  {name}:\n      " + "\n      ".join(row))
     miou3, timer3 = render_all(LabelRenderer(maps[0.03]), frames)
     print(f"  ours at 3 cm, oracle: mIoU {miou3:.1f}, {timer3}")
+
+    print("\nY^MC fill (--mc-fill), same renders at 5 cm, oracle map of the first 20 % of the frames (holes to fill):")
+    partial, _ = integrate_all(frames[: max(1, len(frames) // 5)], gt, MapConfig(voxel_size=0.05))
+    for fill in ("none", "nearest"):
+        miou, timer = render_all(LabelRenderer(partial, RenderConfig(fill=fill)), frames)
+        print(f"  render with fill {fill:7s}: mIoU {miou:5.1f}, {timer}")
+    results = [LabelRenderer(partial, RenderConfig(fill="none")).render(f.intrinsics, f.pose) for f in frames]
+    fill_ms = []
+    for r in results:
+        start = time.perf_counter()
+        fill_nearest(r.labels, r.hit)
+        fill_ms.append((time.perf_counter() - start) * 1e3)
+    print(f"  the fill alone: mean {np.mean(fill_ms):.2f} ms, max {np.max(fill_ms):.2f} ms per frame "
+          f"(target <= 3 ms at 320x240); {100 * np.mean([r.hit.mean() for r in results]):.1f} % of pixels had a hit")
 
     print(f"\npeak memory ({len(frames)} frames at 3 cm, integrate + render every pose, fresh process):")
     mem = peak_rss_child(args)

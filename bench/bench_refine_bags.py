@@ -3,7 +3,7 @@ pseudo-label mIoU, for several geometric-segmenter settings in one run.
 
 For each bag: the default model labels the adapt frames (first 80 %), Y* is fused into the
 semantic TSDF, Y^MC is rendered at every pose and refined with grid and informed prompts by the
-geometric segmenter of every --variant. Prints mIoU % of Y*, Y^MC and each variant's Y^IR per bag,
+geometric segmenter of every --variant (GeometricConfig or RefineConfig fields). Prints mIoU % of Y*, Y^MC and each variant's Y^IR per bag,
 the average over bags, and each variant's worst classes against Y^MC. Rooms run in parallel.
 
     .venv/bin/python bench/bench_refine_bags.py bags/tune_seed110 bags/tune_seed111 \\
@@ -20,23 +20,26 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from uda_ros.refine.refine import RefineConfig
 from uda_ros.refine.segmenters.geometric import GeometricConfig
 
 
-def parse_variant(text: str) -> tuple[str, dict]:
-    """'name:key=value,key=value' -> (name, GeometricConfig overrides)."""
+def parse_variant(text: str) -> tuple[str, dict, dict]:
+    """'name:key=value,key=value' -> (name, GeometricConfig overrides, RefineConfig overrides)."""
     name, _, spec = text.partition(":")
-    defaults = GeometricConfig()
-    overrides = {}
+    overrides: tuple[dict, dict] = ({}, {})
     for item in filter(None, spec.split(",")):
         key, _, value = item.partition("=")
-        if not hasattr(defaults, key):
-            raise SystemExit(f"--variant {text}: GeometricConfig has no field {key!r}")
-        overrides[key] = type(getattr(defaults, key))(value)
-    return name, overrides
+        for defaults, target in zip((GeometricConfig(), RefineConfig()), overrides):
+            if hasattr(defaults, key):
+                target[key] = type(getattr(defaults, key))(value)
+                break
+        else:
+            raise SystemExit(f"--variant {text}: neither GeometricConfig nor RefineConfig has a field {key!r}")
+    return name, *overrides
 
 
-def room(bag: str, variants: list[tuple[str, dict]], adapt_fraction: float) -> tuple[str, dict, dict]:
+def room(bag: str, variants: list[tuple[str, dict, dict]], adapt_fraction: float) -> tuple[str, dict, dict]:
     import torch
 
     from uda_ros.io.bag_reader import BagReader
@@ -57,8 +60,9 @@ def room(bag: str, variants: list[tuple[str, dict]], adapt_fraction: float) -> t
         tsdf.integrate_frame(f, y)
     renderer = LabelRenderer(tsdf)
     sets["Y^MC"] = [renderer.render(f.intrinsics, f.pose).labels for f in frames]
-    for name, overrides in variants:
-        refiners = make_refiners(("ir_g", "ir_i"), "geometric", segmenter_options=overrides)
+    for name, seg_overrides, refine_overrides in variants:
+        refiners = make_refiners(("ir_g", "ir_i"), "geometric", segmenter_options=seg_overrides,
+                                 refine=RefineConfig(**refine_overrides))
         grid, informed = [], []
         for f, y_mc in zip(frames, sets["Y^MC"]):  # both strategies of a frame share its over-segmentation
             grid.append(refiners["ir_g"](f, y_mc))
@@ -80,7 +84,7 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=min(args.workers, len(args.bags))) as pool:
         results = list(pool.map(room, args.bags, [variants] * len(args.bags), [args.adapt_fraction] * len(args.bags)))
     names = list(results[0][1])
-    print("mIoU % on the adapt frames; " + "; ".join(f"{n} = {o or 'defaults'}" for n, o in variants))
+    print("mIoU % on the adapt frames; " + "; ".join(f"{n} = {({**g, **r}) or 'defaults'}" for n, g, r in variants))
     print(f"{'bag':28s}" + "".join(f"{n:>20s}" for n in names))
     for bag, miou, _ in results:
         print(f"{os.path.basename(bag.rstrip('/')):28s}" + "".join(f"{miou[n]:20.2f}" for n in names))

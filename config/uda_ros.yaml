@@ -41,6 +41,7 @@ render_node:
     camera_info_topic: /camera/color/camera_info
     multiview_topic: /uda/labels/multiview
     snapshot: ""                   # fallback when the mapper's snapshot service does not answer
+    mc_fill: nearest               # Y^MC pixels without a map hit: nearest (dense, as the paper) or none (0)
     mode: end_of_sequence          # or every_n_keyframes (online rounds)
     every_n: 50
     keyframe_stride: 1             # 1 and no thresholds = every adapt frame, as `uda-ros adapt`

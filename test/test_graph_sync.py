@@ -247,8 +247,9 @@ def test_scheduler_rejects_old_keyframes_and_empty_rounds():
 
 
 def test_round_and_sequence_json_round_trip():
-    rnd = Round(3, (1, 2, 3), True, "/x/map.npz", 17, 0.05)
+    rnd = Round(3, (1, 2, 3), True, "/x/map.npz", 17, 0.05, unposed=(2,))
     assert Round.from_json(rnd.to_json()) == rnd
+    assert Round.from_json('{"index": 0, "keyframes": [5], "final": false}').unposed == ()
     seq = SequenceInfo("bag", 10, 8, 800, True, False)
     assert SequenceInfo.from_json(seq.to_json()) == seq
     assert seq.is_test(800) and not seq.is_test(799) and not SequenceInfo().is_test(10**18)

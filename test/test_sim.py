@@ -92,8 +92,9 @@ def test_room_types_cover_many_classes_and_one_class_per_instance():
 
 
 def test_room_type_follows_seed():
-    assert [room_type_of(s) for s in seeds.TARGET_EVAL_SEEDS] == list(ROOM_TYPES)
+    assert [room_type_of(s) for s in seeds.TARGET_EVAL_SEEDS] == list(ROOM_TYPES) * 2
     assert set(seeds.SOURCE_TRAIN_SEEDS).isdisjoint(seeds.TARGET_EVAL_SEEDS)
+    assert set(seeds.TARGET_DEV_SEEDS).isdisjoint(seeds.TARGET_EVAL_SEEDS)
     assert set(seeds.SOURCE_EVAL_SEEDS).isdisjoint(seeds.SOURCE_TRAIN_SEEDS)
 
 

@@ -11,6 +11,9 @@ TOPIC_SEQUENCE = "/uda/sequence"
 TOPIC_KEYFRAME = "/uda/keyframe"
 #: std_msgs/String JSON, latched: the round the render node has started (index, keyframe stamps, final).
 TOPIC_ROUND = "/uda/round"
+#: sensor_msgs/Image mono8 per keyframe of a round, stamped like its Y^MC: 1 where the Y^MC pixel came
+#: from a real map hit, 0 where it was filled (report.json coverage.mc_hit).
+TOPIC_MULTIVIEW_HIT = "/uda/labels/multiview/hit"
 #: std_msgs/String JSON, latched: the trainer's state of the latest round (collecting, training, done).
 TOPIC_ROUND_STATUS = "/uda/round/status"
 #: std_msgs/Header per synced frame from the mapper: frame_id "integrated" or "skipped" (flow control).

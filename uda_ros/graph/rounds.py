@@ -38,12 +38,15 @@ from uda_ros.pipeline.stages import (
     FinetuneConfig,
     evaluate_models,
     finetune,
+    hit_fraction,
     label_sets_needed,
     pseudo_label_quality,
     write_run_report,
 )
 
 RoundMode = Literal["end_of_sequence", "every_n_keyframes"]
+#: Label-store name of the render node's per-keyframe hit mask (1 = the Y^MC pixel came from a real map hit).
+MC_HIT = "mc_hit"
 ROUND_MODES: tuple[str, ...] = ("end_of_sequence", "every_n_keyframes")
 
 
@@ -157,9 +160,11 @@ class Round:
     map_snapshot: str = ""
     map_frames_integrated: int = 0
     voxel_size: float | None = None
+    #: Keyframes without a valid pose (filled in by the render node): no Y^MC, so neither trained on nor scored.
+    unposed: tuple[int, ...] = ()
 
     def to_json(self) -> str:
-        return json.dumps({**asdict(self), "keyframes": list(self.keyframes)})
+        return json.dumps({**asdict(self), "keyframes": list(self.keyframes), "unposed": list(self.unposed)})
 
     @classmethod
     def from_json(cls, text: str) -> "Round":
@@ -168,7 +173,7 @@ class Round:
             data = json.loads(text)
             return cls(int(data["index"]), tuple(int(s) for s in data["keyframes"]), bool(data["final"]),
                        str(data.get("map_snapshot", "")), int(data.get("map_frames_integrated", 0)),
-                       data.get("voxel_size"))
+                       data.get("voxel_size"), tuple(int(s) for s in data.get("unposed", ())))
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"not a round announcement: {exc}") from None
 
@@ -269,16 +274,19 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
 
     t_round = time.perf_counter()
     sets = cfg.label_sets(rnd.final)
-    stamps = complete_keyframes(rnd, frames, labels, sets)
+    unposed = set(rnd.unposed)
+    stamps = [s for s in complete_keyframes(rnd, frames, labels, sets) if s not in unposed]
     images = [frames.get(s, "rgb") for s in stamps]
     label_sets: dict[str, list[np.ndarray]] = {"pt": [frames.get(s, "pt") for s in stamps]}
     label_sets.update({n: [labels.get(s, n) for s in stamps] for n in sets})
     gts = [frames.get(s, "gt") if frames.has(s, "gt") else None for s in stamps]
-    log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete ({', '.join(['pt', *sets])})")
+    log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete and posed "
+        f"({', '.join(['pt', *sets])}; {len(unposed)} without pose)")
 
     report: dict[str, Any] = {}
     per_class: dict[str, dict] = {"pseudo_labels": {}, "adapted": {}}
-    if stamps and all(g is not None for g in gts):
+    scored = bool(stamps) and all(g is not None for g in gts)
+    if scored:
         report["pseudo_labels"], per_class["pseudo_labels"] = pseudo_label_quality(label_sets, gts)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -320,7 +328,11 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
 
     report_dir = report_dir or out
     report["per_class"] = per_class
-    report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": rnd.map_frames_integrated}
+    report["frames"] = {"adapt": len(rnd.keyframes), "test": evaluation.frames, "integrated": rnd.map_frames_integrated,
+                        "scored": len(stamps) if scored else 0}
+    hits = [(labels.get(s, MC_HIT).astype(bool), gt) for s, gt in zip(stamps, gts) if labels.has(s, MC_HIT)]
+    if hits:  # the render node's hit masks: which Y^MC pixels came from a real map hit
+        report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in hits], [gt for _, gt in hits])}
     report["config"] = {**(config or {}), **asdict(cfg), "strategies": strategies, "round": rnd.index,
                         "final": rnd.final, "voxel_size": rnd.voxel_size, "map_snapshot": rnd.map_snapshot}
     report["timing_s"] = {k: round(v, 2) for k, v in timing.items()}

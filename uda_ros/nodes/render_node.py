@@ -26,11 +26,12 @@ from rclpy.node import Node
 from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics
-from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS,
-                           TOPIC_SEQUENCE)
+from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_ROUND,
+                           TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler, SequenceInfo
 from uda_ros.io import image_codec as codec
+from uda_ros.mapping.config import RenderConfig
 from uda_ros.mapping.label_renderer import LabelRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
 from uda_ros.nodes import ros_convert as rc
@@ -47,6 +48,8 @@ class RenderNode(Node):
         snapshot = p("snapshot", "", "map snapshot to render from when the mapper's snapshot service does not "
                                      "answer (empty: RUN_DIR/mapping/map.npz)")
         try:
+            self.render_cfg = RenderConfig(p("mc_fill", RenderConfig.fill, "Y^MC pixels without a map hit: nearest (the "
+                                             "class of the nearest pixel with a hit) or none (left 0)"))
             rounds = RoundConfig(p("mode", "end_of_sequence", "end_of_sequence or every_n_keyframes"),
                                  p("every_n", 50, "every_n_keyframes: new keyframes per round"))
             keyframes = KeyframeConfig(p("keyframe_stride", 1, "every n-th posed adapt frame is a keyframe candidate"),
@@ -87,6 +90,7 @@ class RenderNode(Node):
         self._keyframe_pub = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_KEYFRAME, rc.stream_qos(100))
         self._round_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND, rc.latched_qos())
         self._labels_pub = self.create_publisher(rc.ros_type(codec.IMAGE), out_topic, rc.stream_qos(1000))
+        self._hit_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, rc.stream_qos(1000))
         self._snapshot_client = self.create_client(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_MAP_SNAPSHOT)
         self.create_service(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_ADAPT, self._on_adapt)
         self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
@@ -232,20 +236,23 @@ class RenderNode(Node):
             self._final_requested = self._final_requested and not final
             self._save_state()
         rnd = dataclasses.replace(rnd, map_snapshot=str(path), map_frames_integrated=tsdf.frames_integrated,
-                                  voxel_size=tsdf.cfg.voxel_size)
+                                  voxel_size=tsdf.cfg.voxel_size,
+                                  unposed=tuple(s for s in rnd.keyframes if not self.store.has(s, "pose")))
         self._round_started_at = time.monotonic()
         self._round_pub.publish(rc.string(rnd.to_json()))
         self.get_logger().info(f"round {rnd.index} ({'final' if final else 'online'}): {len(rnd.keyframes)} keyframes, "
                                f"map of {tsdf.frames_integrated} frames")
         self._await_collecting(rnd)
-        renderer = LabelRenderer(tsdf)
+        renderer = LabelRenderer(tsdf, self.render_cfg)
         for stamp in rnd.keyframes:
             if self._stop.is_set():
                 return
             w, h, fx, fy, cx, cy = self.store.get(stamp, "camera").tolist()
-            pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None  # None: all unlabeled
-            labels = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose).labels
-            self._labels_pub.publish(rc.encode(codec.encode_mono8(labels, stamp, FRAME_ID_CAMERA)))
+            # No pose: all unlabeled, published so the round is complete; the trainer skips it (rnd.unposed).
+            pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None
+            out = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose)
+            self._labels_pub.publish(rc.encode(codec.encode_mono8(out.labels, stamp, FRAME_ID_CAMERA)))
+            self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
                                f"({time.perf_counter() - t0:.1f} s)")
 

@@ -26,9 +26,9 @@ from rclpy.node import Node
 from uda_ros.constants import (STRATEGIES, TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
                                TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_SEMANTIC_GT)
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
+from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.graph.frame_store import FrameStore
-from uda_ros.graph.rounds import Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
+from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes import ros_convert as rc
@@ -103,7 +103,7 @@ class TrainerNode(Node):
         sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))
         sub(codec.IMAGE, self.gt_topic, self._on_frame_part(self.gt_topic, codec.IMAGE, codec.decode_mono8))
         sub(rc.HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, rc.HEADER, None), rc.stream_qos(100))
-        for name, topic in label_topics.items():
+        for name, topic in {**label_topics, MC_HIT: TOPIC_MULTIVIEW_HIT}.items():
             sub(codec.IMAGE, topic, self._on_label(name, topic), rc.stream_qos(1000))
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()

@@ -111,8 +111,10 @@ def test_training_seeds_of_a_scene_are_averaged_and_listed_per_seed(tmp_path):
     assert spread["a"]["mc"] == pytest.approx(2 ** 0.5) and spread["average"]["ir_gi"] == pytest.approx(1.5 / 2 ** 0.5)
     write_table(load_runs(runs), tmp_path / "table")
     assert (tmp_path / "table" / "adapted.png").stat().st_size > 1000
-    # a single-seed table has no per-seed rows
-    assert "seed" not in markdown_table(load_runs(runs[:2]), "adapted")
+    # a single-seed table has no per-seed rows, and says how many scenes and seeds it holds
+    single = markdown_table(load_runs(runs[:2]), "adapted")
+    assert "average, seed" not in single and "2 scenes, 1 training seed." in single
+    assert "2 scenes, 2 training seeds." in adapted
 
 
 def test_a_scene_given_twice_with_one_seed_is_refused(tmp_path):
@@ -121,3 +123,21 @@ def test_a_scene_given_twice_with_one_seed_is_refused(tmp_path):
     b = _seeded_run(tmp_path / "copy", 0, "a", {"mc": 51.0})
     with pytest.raises(InputError, match="scene a with training seed 0 is already given by"):
         markdown_table(load_runs([a, b]), "adapted")
+
+
+def test_oracle_upper_bound_row_and_instance_purity_table(tmp_path):
+    runs = []
+    for name, ir_g, oracle_g, purity in (("a", 50.0, 60.0, 80.0), ("b", 40.0, 44.0, 90.0)):
+        d = _run(tmp_path, name, {"pt": 30.0, "mc": 40.0, "ir_g": ir_g, "ir_i": 45.0}, {"pt": 30.0, "mc": 35.0})
+        report = json.loads((d / "report.json").read_text())
+        report["pseudo_labels_oracle"] = {"ir_g": oracle_g, "ir_i": 50.0}
+        report["instance_purity"] = {s: {"purity": purity, "wrong": 10.0, "instances": 7} for s in ("pt", "mc", "ir_g")}
+        (d / "report.json").write_text(json.dumps(report))
+        runs.append(d)
+    text = write_table(load_runs(runs), None)
+    # the oracle row: PT and MC as the network gives them, IR from ground-truth masks (mean 52, 50)
+    assert "| *oracle instance masks (upper bound: uses ground truth)* | 30.0 | 40.0 | +33.3% | **52.0** | +30.0% |" \
+           " 50.0 | +25.0% |" in text
+    assert "2 scenes." in text
+    assert "| a | 80.0 | 10.0 | 80.0 | 10.0 | 80.0 | 10.0 |" in text
+    assert "| **average** | 85.0 | 10.0 | 85.0 | 10.0 | 85.0 | 10.0 |" in text

@@ -72,6 +72,9 @@ def merge_seeds(rows: list[RunRow]) -> list[RunRow]:
                      if (v := [r.report[section][s] for r in runs if s in r.report.get(section, {})])}
             if means:
                 report[section] = means
+        for key in ("pseudo_labels_oracle", "instance_purity"):  # pseudo-labels do not depend on the seed
+            if key in runs[0].report:
+                report[key] = runs[0].report[key]
         merged.append(RunRow(name, report, runs[0].path, tuple(sd for r in runs for sd in r.seeds)))
     return merged
 
@@ -159,6 +162,12 @@ def markdown_table(runs: list[RunRow], section: str) -> str:
         runs_each = str(counts[0]) if len(counts) == 1 else f"{counts[0]} to {counts[-1]}"
         lines += [f"Each scene: the mean of its runs, {runs_each} a scene, with training seeds {seeds}. "
                   "Rows \"average, seed k\" are the single-seed averages.", ""]
+    if section == "pseudo_labels" and (oracle := oracle_average(rows, strategies)) is not None:
+        names.append("*oracle instance masks (upper bound: uses ground truth)*")
+        matrix = np.vstack([matrix, oracle])
+    n_seeds = len({sd for r in rows for sd in r.seeds})
+    lines += [f"{len(rows)} scene{'s' * (len(rows) != 1)}"
+              + ("" if section == "pseudo_labels" else f", {n_seeds} training seed{'s' * (n_seeds != 1)}") + ".", ""]
     lines += ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
     for name, vals in zip(names, matrix, strict=True):
         by = dict(zip(strategies, vals, strict=True))
@@ -175,6 +184,40 @@ def markdown_table(runs: list[RunRow], section: str) -> str:
     # Pseudo-labels do not depend on the training seed: one pair per scene, not per run.
     deltas = paired_deltas(runs, section, "run") if section == "adapted" else paired_deltas(rows, section, "scene")
     return "\n".join(lines) + "\n" + (f"\n{deltas}" if deltas else "")
+
+
+def oracle_average(rows: list[RunRow], strategies: list[str]) -> np.ndarray | None:
+    """Scene average of the pseudo-labels that ground-truth instance masks give (report pseudo_labels_oracle);
+    the other strategies' cells are what the network's own labels give (PT, MC: no masks involved)."""
+    oracle = [r.report["pseudo_labels_oracle"] for r in rows if r.report.get("pseudo_labels_oracle")]
+    if len(oracle) != len(rows) or not rows:
+        return None
+    _, values = section_matrix(rows, "pseudo_labels", strategies)
+    out = np.nanmean(values, axis=0)
+    for i, s in enumerate(strategies):
+        if s in oracle[0]:
+            out[i] = float(np.mean([o.get(s, np.nan) for o in oracle]))
+    return out
+
+
+PURITY_SETS = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
+
+
+def purity_table(rows: list[RunRow]) -> str:
+    """Per scene and label set: instance purity and the share of instances wrong as a whole (a diagnostic)."""
+    rows = [r for r in rows if r.report.get("instance_purity")]
+    if not rows:
+        return ""
+    sets = [s for s in PURITY_SETS if s in rows[0].report["instance_purity"]]
+    lines = ["### Instance purity (ground-truth instances of the scored adapt frames, %)", "",
+             "Purity: area-weighted share of an instance's pixels holding its majority label. Wrong: share of "
+             "instances whose majority label is not their class; refinement cannot fix those.", "",
+             "| scene | " + " | ".join(f"{PURITY_SETS[s]} purity | {PURITY_SETS[s]} wrong" for s in sets) + " |",
+             "|---|" + "---:|---:|" * len(sets)]
+    table = [[r.report["instance_purity"][s][k] for s in sets for k in ("purity", "wrong")] for r in rows]
+    for name, vals in zip([r.name for r in rows] + ["**average**"], [*table, np.mean(table, axis=0)], strict=True):
+        lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
+    return "\n".join(lines) + "\n"
 
 
 #: Scene grids in the manner of the paper's Figure 1 (pseudo-labels) and Figure 4 (adapted models).
@@ -201,8 +244,8 @@ def write_table(runs: list[RunRow], out: Path | None) -> str:
     from uda_ros.eval.figures import strategy_bars
     from uda_ros.eval.report import write_text
 
-    text = "\n".join(t for t in (markdown_table(runs, s) for s in SECTIONS) if t)
     rows = merge_seeds(runs)
+    text = "\n".join(t for t in (*(markdown_table(runs, s) for s in SECTIONS), purity_table(rows)) if t)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         pictures = []

@@ -16,6 +16,7 @@ segmentation_node:
     qos_depth: 10
     qos_reliability: reliable      # best_effort for camera drivers that publish best effort
     log_period_s: 10.0
+    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
 
 mapping_node:
   ros__parameters:
@@ -53,6 +54,7 @@ render_node:
     qos_depth: 10
     qos_reliability: reliable
     log_period_s: 10.0
+    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
 
 refine_node:
   ros__parameters:
@@ -76,6 +78,7 @@ refine_node:
     qos_depth: 10
     qos_reliability: reliable
     log_period_s: 10.0
+    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
 
 trainer_node:
   ros__parameters:
@@ -129,5 +132,7 @@ bag_player_node:
 bag_recorder_node:
   ros__parameters:
     topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
-             /uda/labels/refined/informed, /uda/model/update]
+             /uda/labels/refined/informed, /uda/model/update,
+             /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
+             /uda/labels/refined/informed/color]
     qos_depth: 1000

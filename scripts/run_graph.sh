@@ -3,22 +3,23 @@
 # are done; leaves RUNDIR/report.json + report.md as `uda-ros adapt` does.
 #
 #   scripts/run_graph.sh BAG [--test-bag BAG2] [--record OUTBAG] [--config FILE] [--name NAME] [--out RUNDIR]
-#                            [--timeout SECONDS] [--resume] [-p NODE:PARAM:=VALUE ...]
+#                            [--timeout SECONDS] [--resume] [--quiet] [-p NODE:PARAM:=VALUE ...]
 #
 # --test-bag: cross-sequence protocol (all of BAG adapts, BAG2 is the test set), as `uda-ros adapt`.
 # RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
 # -p sets one node's parameter, e.g. -p trainer_node:epochs:=1 -p render_node:mode:=every_n_keyframes.
+# Every 10 s a status line from the nodes' own counters (RUN/status), and a line per finished round; --quiet: none.
 # DDS traffic stays on this host in a private domain (scripts/ros_env.sh) unless ROS_DOMAIN_ID /
 # ROS_AUTOMATIC_DISCOVERY_RANGE are set. Exit status: 0 when the report was written and every node
 # ran and stopped cleanly; 1 when a node died, the timeout passed or a node had to be killed; 2 for bad usage.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,13p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_graph: error: $*" >&2; exit 2; }
 
 ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node bag_player_node"
-BAG="" TEST_BAG="" RECORD="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0
+BAG="" TEST_BAG="" RECORD="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0
 declare -A EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -29,6 +30,7 @@ while [ $# -gt 0 ]; do
     --out) OUT="${2:?--out needs RUNDIR}"; shift 2 ;;
     --timeout) TIMEOUT="${2:?--timeout needs SECONDS}"; shift 2 ;;
     --resume) RESUME=1; shift ;;
+    --quiet) QUIET=1; shift ;;
     -p) spec="${2:?-p needs NODE:PARAM:=VALUE}"; node="${spec%%:*}"
         [ "$node" != "$spec" ] || die "-p $spec: expected NODE:PARAM:=VALUE"
         case " $ALL_NODES " in *" $node "*) ;; *) die "-p $spec: no node $node (nodes: $ALL_NODES)" ;; esac
@@ -58,6 +60,7 @@ export PYTHONUNBUFFERED=1
 mkdir -p "$RUN/logs"
 RUN="$(cd "$RUN" && pwd)"
 rm -f "$RUN/report.json" "$RUN/report.md" "$RUN/failed.json"
+rm -rf "$RUN/status"
 echo "[run_graph] bag $BAG -> $RUN (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $ROS_AUTOMATIC_DISCOVERY_RANGE); logs in $RUN/logs"
 
 NODES=(segmentation_node mapping_node render_node refine_node trainer_node)
@@ -103,7 +106,16 @@ trap 'echo "[run_graph] interrupted" >&2; stop_all || true; exit 1' INT TERM
 
 result=0
 t_end=$(( SECONDS + TIMEOUT ))
+t_status=$(( SECONDS + 10 )) last_round=""
+status() {  # the nodes' counters as one line; a finished round's line once
+  local lines
+  lines="$("$ROOT/.venv/bin/python" -m uda_ros.graph.progress "$RUN" 2>/dev/null)" || return 0
+  echo "[run_graph] ${SECONDS} s: $(head -n1 <<< "$lines")"
+  local round; round="$(sed -n 2p <<< "$lines")"
+  if [ -n "$round" ] && [ "$round" != "$last_round" ]; then echo "[run_graph] $round"; last_round="$round"; fi
+}
 while true; do
+  if [ "$QUIET" = 0 ] && [ $SECONDS -ge $t_status ]; then status; t_status=$(( SECONDS + 10 )); fi
   if [ -f "$RUN/report.json" ] && [ -f "$RUN/report.md" ]; then
     break
   fi

@@ -34,8 +34,11 @@ import numpy as np
 from uda_ros.constants import STRATEGIES
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.progress import TrainingProgress
 from uda_ros.pipeline.stages import (
+    TRAINING_LABELS,
     FinetuneConfig,
+    epochs_for,
     evaluate_models,
     finetune,
     hit_fraction,
@@ -259,7 +262,8 @@ def complete_keyframes(rnd: Round, frames: FrameStore, labels: FrameStore, sets:
 
 def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameStore, source_model, cfg: TrainerConfig,
               out: Path, *, report_dir: Path | None = None, config: Mapping[str, Any] | None = None,
-              log: Callable[[str], None] = print) -> RoundResult:
+              log: Callable[[str], None] = print,
+              on_training: Callable[[TrainingProgress], None] | None = None) -> RoundResult:
     """Fine-tunes the round's strategies on its complete keyframes, evaluates on the test frames, writes a report.
 
     frames holds rgb, pt (Y*) and optionally gt per keyframe; labels the round's label sets; test
@@ -289,6 +293,11 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
     if scored:
         report["pseudo_labels"], per_class["pseudo_labels"] = pseudo_label_quality(label_sets, gts)
 
+    trained = cfg.trained(rnd.final)
+    progress = TrainingProgress(list(trained), {s: epochs_for(s, cfg.epochs) for s in trained},
+                                {s: len(stamps) * len(TRAINING_LABELS[s]) for s in trained})
+    if on_training is not None:
+        on_training(progress)
     out.mkdir(parents=True, exist_ok=True)
     model_name = getattr(source_model, "model_name", None)
     ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device)
@@ -296,14 +305,17 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
     models = {"pt": source_model}
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    for strategy in cfg.trained(rnd.final):
+    for strategy in trained:
+        progress.start(strategy)
         final_ckpt = out / f"{strategy}.pt"
         if final_ckpt.is_file():
             log(f"round {rnd.index}: {strategy} already trained, loading {final_ckpt}")
             models[strategy], _ = load_checkpoint(final_ckpt, model_name, device=cfg.device)
         else:
             model = finetune(copy.deepcopy(source_model), images, label_sets, strategy, ftcfg,
-                             checkpoint_path=out / f"{strategy}.train.pt", progress=False, log=log)
+                             checkpoint_path=out / f"{strategy}.train.pt", progress=False,
+                             log=lambda text, s=strategy: log(f"round {rnd.index}, {s}: {text}"),
+                             on_batch=lambda n, s=strategy: progress.add(s, n))
             save_checkpoint(model, final_ckpt, model_name=model_name,
                             meta={"strategy": strategy, "round": rnd.index, "keyframes": len(stamps)})
             (out / f"{strategy}.train.pt").unlink(missing_ok=True)

@@ -98,6 +98,7 @@ class BagPlayerNode(Node):
         self.ack_timeouts = 0
         self._stop = threading.Event()
         self._warn = rc.WarnOnce(self)
+        rc.report_progress(self, run_dir, lambda: {"played": self.sent, "frames": self.sequence.frames})
 
         t = self.topics
         qos = rc.stream_qos(depth)

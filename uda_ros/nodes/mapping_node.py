@@ -83,6 +83,7 @@ class MappingNode(Node):
         if mesh_period > 0:
             self.create_timer(mesh_period, rc.guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
         self.create_timer(log_period, self._report)
+        rc.report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"]})
 
     def _on_sequence(self, raw: bytes) -> None:
         self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)

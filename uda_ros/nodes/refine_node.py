@@ -57,6 +57,7 @@ class RefineNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
         if transport not in ("raw", "compressed"):
             raise InputError(f"color_transport must be raw or compressed, got {transport!r}")
         if segmenter == "sam" and not sam_checkpoint:
@@ -84,7 +85,7 @@ class RefineNode(Node):
         self.seconds = 0.0
         self._warn = rc.WarnOnce(self)
 
-        self._pubs = {n: self.create_publisher(rc.ros_type(codec.IMAGE), outputs[n], rc.stream_qos(1000))
+        self._pubs = {n: rc.LabelPublisher(self, outputs[n], rc.stream_qos(1000), color=color_labels)
                       for n in self.refiners}
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
             rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, fn), q, raw=True)
@@ -99,6 +100,7 @@ class RefineNode(Node):
         self._worker = threading.Thread(target=self._refine_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
+        rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped})
 
     def _on_info(self, topic: str):
         def take(raw: bytes) -> None:
@@ -177,7 +179,7 @@ class RefineNode(Node):
                 if frame.rgb.shape[:2] != y_mc.shape:
                     raise ValueError(f"Y^MC at {stamp} ns is {y_mc.shape}, its keyframe {frame.rgb.shape[:2]}")
                 for name, refine in self.refiners.items():
-                    self._pubs[name].publish(rc.encode(codec.encode_mono8(refine(frame, y_mc), stamp, frame_id)))
+                    self._pubs[name].publish(refine(frame, y_mc), stamp, frame_id)
             except (InputError, ValueError) as exc:
                 self._warn("refine queue", str(exc))
                 continue

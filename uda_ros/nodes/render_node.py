@@ -64,6 +64,7 @@ class RenderNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
 
         self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
         self.state_path = run_dir / "render" / "state.json"
@@ -81,6 +82,7 @@ class RenderNode(Node):
         self._unposed: collections.deque[int] = collections.deque(maxlen=100)  # camera_info stamps without pose yet
         self._last_pose_stamp = -1
         self._final_requested = False
+        self.rendered = 0  # Y^MC published, over all rounds
         self._round_started_at = 0.0
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -89,7 +91,7 @@ class RenderNode(Node):
 
         self._keyframe_pub = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_KEYFRAME, rc.stream_qos(100))
         self._round_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND, rc.latched_qos())
-        self._labels_pub = self.create_publisher(rc.ros_type(codec.IMAGE), out_topic, rc.stream_qos(1000))
+        self._labels_pub = rc.LabelPublisher(self, out_topic, rc.stream_qos(1000), color=color_labels)
         self._hit_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, rc.stream_qos(1000))
         self._snapshot_client = self.create_client(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_MAP_SNAPSHOT)
         self.create_service(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_ADAPT, self._on_adapt)
@@ -105,6 +107,8 @@ class RenderNode(Node):
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
+        rc.report_progress(self, run_dir, lambda: {"keyframes": len(self.scheduler.keyframes), "rendered": self.rendered,
+                                                   "rounds_started": self.scheduler.rounds_started})
 
     # --- inputs -------------------------------------------------------------------------------------
 
@@ -251,8 +255,9 @@ class RenderNode(Node):
             # No pose: all unlabeled, published so the round is complete; the trainer skips it (rnd.unposed).
             pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None
             out = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose)
-            self._labels_pub.publish(rc.encode(codec.encode_mono8(out.labels, stamp, FRAME_ID_CAMERA)))
+            self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
             self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
+            self.rendered += 1
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
                                f"({time.perf_counter() - t0:.1f} s)")
 

@@ -18,6 +18,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor
 
-from uda_ros.constants import NYU40_PALETTE
+from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
 from uda_ros.graph.sync import StampRejected
 from uda_ros.io import image_codec as codec
@@ -108,6 +109,44 @@ def mesh_marker(vertices: np.ndarray, labels: np.ndarray, stamp_ns: int, frame_i
 
 
 # --- QoS ----------------------------------------------------------------------------------------------
+
+
+class LabelPublisher:
+    """A mono8 label topic and, beside it, the same labels in the NYU40 palette as rgb8 on TOPIC/color.
+
+    The colour image is made only while someone subscribes to it (a viewer, the recorder), so it
+    costs nothing otherwise; `color` False leaves the topic out.
+    """
+
+    def __init__(self, node: Node, topic: str, qos: QoSProfile, *, color: bool = True) -> None:
+        self._mono = node.create_publisher(ros_type(codec.IMAGE), topic, qos)
+        self._color = node.create_publisher(ros_type(codec.IMAGE), color_topic(topic), qos) if color else None
+
+    def publish(self, labels: np.ndarray, stamp_ns: int, frame_id: str) -> None:
+        self._mono.publish(encode(codec.encode_mono8(labels, stamp_ns, frame_id)))
+        if self._color is not None and self._color.get_subscription_count() > 0:
+            self._color.publish(encode(codec.encode_color(colorize(labels), stamp_ns, "rgb8", frame_id)))
+
+
+def report_progress(node: Node, run_dir: Path, fields: Callable[[], dict[str, Any]], period_s: float = 2.0) -> None:
+    """Every period_s, the node's counters to RUN_DIR/status/<node>.json for run_graph.sh's console line;
+    a failed write is logged (throttled), never raised."""
+    from uda_ros.graph.progress import write_progress
+
+    warn = WarnOnce(node)
+
+    def tick() -> None:
+        try:
+            write_progress(run_dir, node.get_name(), fields())
+        except Exception as exc:  # noqa: BLE001 - progress is informational; a full disk must not stop the node
+            warn("progress", f"{run_dir}: progress not written: {exc}")
+
+    node.create_timer(period_s, tick)
+
+
+def color_topic(label_topic: str) -> str:
+    """Where the NYU40-palette image of a label topic goes."""
+    return label_topic.rstrip("/") + "/color"
 
 
 def stream_qos(depth: int = 10, reliability: str = "reliable") -> QoSProfile:

@@ -26,6 +26,7 @@ class SegmentationNode(Node):
         super().__init__("segmentation_node")
         p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
         model = p("model", "", "source checkpoint to start with (empty: the committed default model)")
+        run_dir = Path(p("run_dir", "runs/graph", "run directory (progress in RUN_DIR/status)"))
         device = p("device", "cpu", "torch device: cpu or cuda")
         transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
         color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic (rgb8 or bgr8)")
@@ -36,6 +37,7 @@ class SegmentationNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort (for best-effort camera drivers)"))
         self._log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        self._color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
         if transport not in ("raw", "compressed"):
             raise InputError(f"color_transport must be raw or compressed, got {transport!r}")
 
@@ -57,7 +59,7 @@ class SegmentationNode(Node):
         self.processed = 0
         self.latency_s = 0.0  # summed receive-to-publish time of processed frames
         self.swaps = 0
-        self._pub = self.create_publisher(rc.ros_type(codec.IMAGE), out_topic, qos)
+        self._pub = rc.LabelPublisher(self, out_topic, qos, color=self._color_labels)
         self._workers = [threading.Thread(target=self._segment_loop, daemon=True),
                          threading.Thread(target=self._swap_loop, daemon=True)]
         for w in self._workers:
@@ -70,6 +72,7 @@ class SegmentationNode(Node):
         self.create_subscription(rc.ros_type(codec.STRING), update_topic,
                                  rc.guarded(self, self._warn, update_topic, self._on_update), rc.latched_qos(), raw=True)
         self.create_timer(self._log_period, self._report)
+        rc.report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps})
 
     def _on_update(self, raw: bytes) -> None:
         path = rc.decode(raw, codec.STRING, "model update").data
@@ -86,7 +89,7 @@ class SegmentationNode(Node):
                 msg = rc.decode(raw, msgtype, topic)
                 rgb = codec.decode_color(msg, topic)
                 labels = self.predictor.predict(rgb)
-                self._pub.publish(rc.encode(codec.encode_mono8(labels, codec.stamp_ns(msg), msg.header.frame_id)))
+                self._pub.publish(labels, codec.stamp_ns(msg), msg.header.frame_id)
             except (InputError, ValueError) as exc:
                 self._warn(topic, str(exc))
                 continue

@@ -28,6 +28,7 @@ from uda_ros.constants import (STRATEGIES, TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, 
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.progress import TrainingProgress
 from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
@@ -86,6 +87,9 @@ class TrainerNode(Node):
         self.sequence = SequenceInfo()
         self._make_syncs()
         self.round: Round | None = None  # the round being collected or trained
+        self._state, self._state_round = "idle", None
+        self._round_summary: dict = {}  # the last finished round's mIoU, for the console
+        self._training: TrainingProgress | None = None
         self._last_label = self._round_started = 0.0
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -108,6 +112,7 @@ class TrainerNode(Node):
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
+        rc.report_progress(self, self.run_dir, self._progress_fields)
 
     # --- collecting ---------------------------------------------------------------------------------
 
@@ -166,6 +171,7 @@ class TrainerNode(Node):
         return FrameStore(self._round_dir(rnd.index) / "labels")
 
     def _status(self, rnd: Round, state: str, **extra) -> None:
+        self._state, self._state_round = state, rnd.index
         self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
 
     def _republish_last_model(self) -> None:
@@ -235,7 +241,7 @@ class TrainerNode(Node):
         try:
             result = run_round(rnd, self.frames, self._labels(rnd), self.test, self.source_model, self.cfg, out,
                                report_dir=self.run_dir if rnd.final else out, config=config,
-                               log=self.get_logger().info)
+                               log=self.get_logger().info, on_training=self._set_training)
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")
@@ -251,7 +257,17 @@ class TrainerNode(Node):
         self._update_pub.publish(rc.string(deployed))
         self._status(rnd, "done", checkpoint=deployed, report=str(result.report_path))
         summary = {k: result.report[k] for k in ("pseudo_labels", "adapted") if k in result.report}
+        self._round_summary = {"summary": summary, "train_s": result.report.get("timing_s", {}).get("train")}
         self.get_logger().info(f"round {rnd.index} done: {deployed} published; {json.dumps(summary)}")
+
+    def _set_training(self, progress: TrainingProgress) -> None:
+        self._training = progress
+
+    def _progress_fields(self) -> dict:
+        fields = {"state": self._state, "round": self._state_round, **self._round_summary}
+        if self._state == "training" and self._training is not None:
+            fields.update(self._training.fields())
+        return fields
 
     def _report(self) -> None:
         with self._lock:

@@ -1,0 +1,32 @@
+"""The console status line of scripts/run_graph.sh, from the nodes' own counters (uda_ros.graph.progress)."""
+
+from uda_ros.graph.progress import TrainingProgress, main, read_progress, round_line, status_line, write_progress
+
+
+def test_status_line_names_every_stage_from_the_nodes_counters(tmp_path, capsys):
+    assert status_line(read_progress(tmp_path)) == "no node has reported yet"
+    write_progress(tmp_path, "bag_player_node", {"played": 40, "frames": 150})
+    write_progress(tmp_path, "segmentation_node", {"segmented": 39})
+    write_progress(tmp_path, "mapping_node", {"integrated": 38})
+    write_progress(tmp_path, "render_node", {"keyframes": 30, "rendered": 0})
+    write_progress(tmp_path, "refine_node", {"refined": 0})
+    (tmp_path / "status" / "trainer_node.json").write_text("{trunc")  # mid-write: left out, not an error
+    line = status_line(read_progress(tmp_path))
+    assert line == "played 40/150; segmented 39; integrated 38; keyframes 30, rendered 0; refined 0"
+    progress = TrainingProgress(["mc", "ir_gi"], {"mc": 10, "ir_gi": 5}, {"mc": 8, "ir_gi": 16})
+    progress.start("mc")
+    progress.add("mc", 8 * 10)
+    progress.add("ir_gi", 16 * 2 + 4)  # third epoch of ir_gi under way
+    fields = progress.fields()
+    assert (fields["strategy"], fields["strategy_index"], fields["strategies"], fields["epoch"], fields["epochs"]) == (
+        "ir_gi", 2, 2, 3, 5)
+    assert fields["eta_s"] is not None and fields["eta_s"] >= 0
+    write_progress(tmp_path, "trainer_node", {"state": "training", "round": 0, **fields})
+    assert "trainer: training round 0, ir_gi (2/2) epoch 3/5, ETA" in status_line(read_progress(tmp_path))
+    assert round_line(read_progress(tmp_path)) is None
+    write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "train_s": 75.0,
+                                              "summary": {"adapted": {"pt": 30.0, "ir_gi": 31.25}}})
+    assert round_line(read_progress(tmp_path)) == "round 0 done in 1m15s: adapted mIoU PT 30.0, IR_GI 31.2"
+    assert main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("played 40/150") and out[1].startswith("round 0 done")

@@ -1,0 +1,125 @@
+"""What each node of the graph is doing, as one console line (scripts/run_graph.sh prints it every 10 s).
+
+Every node writes its own counters to RUN_DIR/status/<node>.json (atomically, every couple of
+seconds); `python -m uda_ros.graph.progress RUN_DIR` reads them and prints one line, and a second one,
+"round K done ...", once the trainer has finished a round (run_graph.sh prints that one once). So the line
+shows the nodes' own state, never a guess from elapsed time, and a node that has not reported yet
+is simply missing from it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from uda_ros.eval.report import write_json
+
+STATUS_DIR = "status"
+
+
+def write_progress(run_dir: Path, node: str, fields: dict[str, Any]) -> None:
+    write_json(Path(run_dir) / STATUS_DIR / f"{node}.json", {**fields, "time": time.time()})
+
+
+def read_progress(run_dir: Path) -> dict[str, dict[str, Any]]:
+    """{node: its latest fields}; unreadable files (a node writing right now) are left out."""
+    out = {}
+    for path in sorted((Path(run_dir) / STATUS_DIR).glob("*.json")):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(data, dict):
+            out[path.stem] = data
+    return out
+
+
+class TrainingProgress:
+    """The trainer's position in a round: strategy k of n, epoch e of E, and the round's ETA from the
+    images trained so far (every strategy of the round trains the same images per epoch)."""
+
+    def __init__(self, strategies: list[str], epochs: dict[str, int], images_per_epoch: dict[str, int]) -> None:
+        self.strategies = strategies
+        self.total = {s: epochs[s] * images_per_epoch[s] for s in strategies}
+        self.epochs, self.per_epoch = epochs, images_per_epoch
+        self.done = {s: 0 for s in strategies}
+        self.current = strategies[0] if strategies else None
+        self._t0 = time.monotonic()
+
+    def start(self, strategy: str) -> None:
+        self.current = strategy
+
+    def add(self, strategy: str, images: int) -> None:
+        self.current = strategy
+        self.done[strategy] += images
+
+    def fields(self) -> dict[str, Any]:
+        if self.current is None:
+            return {}
+        s = self.current
+        done, total = sum(self.done.values()), sum(self.total.values())
+        elapsed = time.monotonic() - self._t0
+        return {"strategy": s, "strategy_index": self.strategies.index(s) + 1, "strategies": len(self.strategies),
+                "epoch": min(self.epochs[s], self.done[s] // max(self.per_epoch[s], 1) + 1), "epochs": self.epochs[s],
+                "eta_s": round(elapsed * (total - done) / done, 1) if done else None}
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
+
+
+def status_line(progress: dict[str, dict[str, Any]]) -> str:
+    """One line over the nodes that have reported, in pipeline order."""
+    parts = []
+    if p := progress.get("bag_player_node"):
+        parts.append(f"played {p.get('played', 0)}/{p.get('frames', '?')}")
+    if p := progress.get("segmentation_node"):
+        parts.append(f"segmented {p.get('segmented', 0)}")
+    if p := progress.get("mapping_node"):
+        parts.append(f"integrated {p.get('integrated', 0)}")
+    if p := progress.get("render_node"):
+        parts.append(f"keyframes {p.get('keyframes', 0)}, rendered {p.get('rendered', 0)}")
+    if p := progress.get("refine_node"):
+        parts.append(f"refined {p.get('refined', 0)}")
+    if p := progress.get("trainer_node"):
+        text = f"trainer: {p.get('state', 'idle')}"
+        if p.get("round") is not None:
+            text += f" round {p['round']}"
+        if p.get("state") == "training" and p.get("strategy"):
+            text += (f", {p['strategy']} ({p['strategy_index']}/{p['strategies']}) epoch {p['epoch']}/{p['epochs']}"
+                     + (f", ETA {_duration(p['eta_s'])}" if p.get("eta_s") is not None else ""))
+        parts.append(text)
+    return "; ".join(parts) if parts else "no node has reported yet"
+
+
+def round_line(progress: dict[str, dict[str, Any]]) -> str | None:
+    """"round K done: ..." once the trainer has finished a round (None before); the console prints it once."""
+    p = progress.get("trainer_node") or {}
+    if p.get("state") not in ("done", "failed") or p.get("round") is None:
+        return None
+    if p["state"] == "failed":
+        return f"round {p['round']} failed"
+    adapted = (p.get("summary") or {}).get("adapted") or {}
+    scores = ", ".join(f"{s.upper()} {v:.1f}" for s, v in adapted.items())
+    took = f" in {_duration(p['train_s'])}" if p.get("train_s") is not None else ""
+    return f"round {p['round']} done{took}" + (f": adapted mIoU {scores}" if scores else "")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m uda_ros.graph.progress RUN_DIR", file=sys.stderr)
+        return 2
+    progress = read_progress(Path(argv[0]))
+    print(status_line(progress))
+    if (line := round_line(progress)) is not None:
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

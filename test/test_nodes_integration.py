@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from uda_ros.constants import colorize
 from uda_ros.io import image_codec as codec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,8 +123,9 @@ def online_bag(tmp_path_factory) -> Path:
     return small_sim_bag(tmp_path_factory, 101, 60)
 
 
-def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int) -> tuple[Path, Path]:
-    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE; asserts it succeeded; (run dir, recording)."""
+def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int) -> tuple[Path, Path, str]:
+    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE; asserts it succeeded;
+    (run dir, recording, its standard output)."""
     run, rec = tmp_path / "graph", tmp_path / "recorded"
     env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
     cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(bag), "--out", str(run), "--record", str(rec),
@@ -131,7 +133,7 @@ def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int) -> 
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 300)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
     assert done.returncode == 0, done.stdout + done.stderr + logs
-    return run, rec
+    return run, rec, done.stdout
 
 
 @pytest.fixture(scope="module")
@@ -262,6 +264,28 @@ def briefly_trained_model(tmp_path_factory, random_model) -> Path:
     return path
 
 
+@pytest.mark.ros
+def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp_path, sim_bag, random_model):
+    params = [f"trainer_node:model:={random_model}", f"segmentation_node:model:={random_model}",
+              "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
+              "trainer_node:label_timeout_s:=30.0"]
+    run, rec, stdout = run_graph_sh(tmp_path, sim_bag, params, timeout=600)
+    status = [line for line in stdout.splitlines() if re.match(r"\[run_graph\] \d+ s: ", line)]
+    assert status, stdout
+    for stage in ("played", "segmented", "integrated", "keyframes", "rendered", "refined", "trainer:"):
+        assert any(stage in line for line in status), (stage, stdout)
+    assert any(line.startswith("[run_graph] round 0 done") for line in stdout.splitlines()), stdout
+    report = json.loads((run / "report.json").read_text())
+    assert report["frames"]["scored"] == report["frames"]["adapt"] > 0 and 0 < report["coverage"]["mc_hit"] <= 1
+    topics = recorded(rec)
+    for topic in ("/uda/labels/prediction", "/uda/labels/multiview", "/uda/labels/refined/grid"):
+        colour = topics[f"{topic}/color"]
+        assert len(colour) == len(topics[topic]) and colour[0].encoding == "rgb8"
+        mono = {codec.stamp_ns(m): codec.decode_mono8(m, topic) for m in topics[topic]}
+        first = colour[0]
+        np.testing.assert_array_equal(codec.decode_color(first, topic), colorize(mono[codec.stamp_ns(first)]))
+
+
 @pytest.mark.slow
 @pytest.mark.ros
 def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_trained_model):
@@ -270,7 +294,7 @@ def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_traine
 
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=2", "trainer_node:label_timeout_s:=30.0"]
-    run, rec = run_graph_sh(tmp_path, sim_bag, params, timeout=900)
+    run, rec, _ = run_graph_sh(tmp_path, sim_bag, params, timeout=900)
     graph = json.loads((run / "report.json").read_text())
     assert (run / "report.md").is_file() and (run / "pseudo_labels.png").is_file()
 
@@ -304,7 +328,7 @@ def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, onlin
               "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
               "refine_node:label_sets:=[ir_g]", "render_node:mode:=every_n_keyframes", "render_node:every_n:=10",
               "bag_player_node:rate:=0.25"]
-    run, rec = run_graph_sh(tmp_path, online_bag, params, timeout=600)
+    run, rec, _ = run_graph_sh(tmp_path, online_bag, params, timeout=600)
 
     frames = list(BagReader(online_bag))
     n_adapt = int(round(len(frames) * 0.8))

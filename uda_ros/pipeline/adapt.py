@@ -24,6 +24,7 @@ from uda_ros.frames import Frame
 from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.topics import BagTopics
 from uda_ros.mapping.config import MC_FILL_MODES, RenderConfig
+from uda_ros.refine.refine import RefineConfig
 from uda_ros.pipeline.parallel_finetune import finetune_strategies
 from uda_ros.pipeline.stages import (
     evaluate_models,
@@ -57,8 +58,10 @@ class AdaptConfig:
     train_workers: int = 0  # processes that fine-tune strategies side by side; 0 = auto_workers
     seed: int = 0
     adapt_fraction: float = 0.8
-    grid_spacing: int = 32
-    min_area_frac: float = 0.001
+    grid_spacing: int = RefineConfig.grid_spacing
+    min_area_frac: float = RefineConfig.min_area_frac
+    min_majority: float = RefineConfig.min_majority  # 0, 0: the paper's plain refinement rule
+    min_labelled: float = RefineConfig.min_labelled
     mc_fill: str = RenderConfig.fill
     figure_rows: int = 4
     topics: BagTopics = field(default_factory=BagTopics)
@@ -100,7 +103,6 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose
-    from uda_ros.refine.refine import RefineConfig
     from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
 
@@ -148,7 +150,8 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
 
     # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR. A frame without a
     # valid pose has no view of the map, so no Y^MC: it is neither trained on nor scored (for no set).
-    refine_cfg = RefineConfig(grid_spacing=cfg.grid_spacing, min_area_frac=cfg.min_area_frac)
+    refine_cfg = RefineConfig(grid_spacing=cfg.grid_spacing, min_area_frac=cfg.min_area_frac,
+                              min_majority=cfg.min_majority, min_labelled=cfg.min_labelled)
     refiners = make_refiners(label_sets_needed(cfg.strategies), cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint,
                              device=cfg.device, refine=refine_cfg)
     oracles = (make_refiners(list(REFINED_SETS), "oracle", refine=refine_cfg)

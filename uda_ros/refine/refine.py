@@ -9,8 +9,9 @@ starting from Y^MC. Votes are always counted on the unmodified Y^MC.
   by several masks goes to the mask whose prompt's own Y^MC component holds it, otherwise to the
   smallest claiming mask; the order of painting then does not matter.
 
-An optional confidence filter (``min_majority``) skips masks whose majority class covers less than
-that fraction of the mask's labelled pixels: such masks probably straddle two instances.
+An optional confidence filter (``min_majority``, off by default as in the paper) skips masks whose
+majority class covers less than that fraction of the mask's labelled pixels: such masks probably
+straddle two instances.
 """
 
 from __future__ import annotations
@@ -30,11 +31,13 @@ class RefineConfig:
 
     grid_spacing: int = 32
     min_area_frac: float = 0.001
-    # Confidence filter (0 and 0 = the paper's plain rule): skip a mask whose majority class covers less
-    # than min_majority of its labelled pixels (it probably straddles two instances), or whose labelled
-    # (non-0) Y^MC pixels are less than min_labelled of its area (a hole voted by its rim).
-    min_majority: float = 0.8
-    min_labelled: float = 0.5
+    # Optional confidence filter; 0 and 0 (the default) is the paper's plain rule: skip a mask whose
+    # majority class covers less than min_majority of its labelled pixels (it probably straddles two
+    # instances), or whose labelled (non-0) Y^MC pixels are less than min_labelled of its area (a hole
+    # voted by its rim). Decided on the held-out source rooms 50-54 with dense Y^MC (docs/REFINEMENT.md):
+    # the plain rule is 3.5 (grid) and 2.7 (informed) points better there, in all five rooms.
+    min_majority: float = 0.0
+    min_labelled: float = 0.0
 
 
 def mask_votes(y_mc: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -64,9 +64,10 @@ class RefineNode(Node):
             raise InputError("segmenter sam needs sam_checkpoint (no weights are downloaded)")
 
         from uda_ros.pipeline.stages import make_refiners
+        from uda_ros.refine.refine import RefineConfig
 
         self.refiners = make_refiners(sets, segmenter, sam_checkpoint=Path(sam_checkpoint) if sam_checkpoint else None,
-                                      device=device, grid_spacing=grid_spacing, min_area_frac=min_area_frac)
+                                      device=device, refine=RefineConfig(grid_spacing, min_area_frac))
         if not self.refiners:
             raise InputError(f"label_sets {sets}: none of ir_g, ir_i")
         self.store = FrameStore(run_dir / "refine" / "keyframes")

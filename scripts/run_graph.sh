@@ -133,6 +133,7 @@ while true; do
   sleep 1
 done
 trap - INT TERM
+[ "$QUIET" = 1 ] || status
 stop_all || result=1
 if [ -f "$RUN/report.json" ]; then
   echo "[run_graph] report: $RUN/report.json"

@@ -128,9 +128,10 @@ class LabelPublisher:
             self._color.publish(encode(codec.encode_color(colorize(labels), stamp_ns, "rgb8", frame_id)))
 
 
-def report_progress(node: Node, run_dir: Path, fields: Callable[[], dict[str, Any]], period_s: float = 2.0) -> None:
+def report_progress(node: Node, run_dir: Path, fields: Callable[[], dict[str, Any]],
+                    period_s: float = 2.0) -> Callable[[], None]:
     """Every period_s, the node's counters to RUN_DIR/status/<node>.json for run_graph.sh's console line;
-    a failed write is logged (throttled), never raised."""
+    a failed write is logged (throttled), never raised. Returns the writer, to call at once on a change of state."""
     from uda_ros.graph.progress import write_progress
 
     warn = WarnOnce(node)
@@ -142,6 +143,7 @@ def report_progress(node: Node, run_dir: Path, fields: Callable[[], dict[str, An
             warn("progress", f"{run_dir}: progress not written: {exc}")
 
     node.create_timer(period_s, tick)
+    return tick
 
 
 def color_topic(label_topic: str) -> str:

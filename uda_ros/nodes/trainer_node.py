@@ -97,6 +97,7 @@ class TrainerNode(Node):
 
         self._status_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS, rc.latched_qos())
         self._update_pub = self.create_publisher(rc.ros_type(codec.STRING), update_topic, rc.latched_qos())
+        self._write_progress = rc.report_progress(self, self.run_dir, self._progress_fields)
         self._republish_last_model()
         self._resume_round()
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
@@ -112,7 +113,6 @@ class TrainerNode(Node):
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
-        rc.report_progress(self, self.run_dir, self._progress_fields)
 
     # --- collecting ---------------------------------------------------------------------------------
 
@@ -173,6 +173,7 @@ class TrainerNode(Node):
     def _status(self, rnd: Round, state: str, **extra) -> None:
         self._state, self._state_round = state, rnd.index
         self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
+        self._write_progress()
 
     def _republish_last_model(self) -> None:
         """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
@@ -254,10 +255,10 @@ class TrainerNode(Node):
         write_json(out / "done.json", {"round": rnd.index, "deployed": deployed,
                                        "checkpoints": {s: str(p) for s, p in result.checkpoints.items()},
                                        "report": str(result.report_path)})
-        self._update_pub.publish(rc.string(deployed))
-        self._status(rnd, "done", checkpoint=deployed, report=str(result.report_path))
         summary = {k: result.report[k] for k in ("pseudo_labels", "adapted") if k in result.report}
         self._round_summary = {"summary": summary, "train_s": result.report.get("timing_s", {}).get("train")}
+        self._update_pub.publish(rc.string(deployed))
+        self._status(rnd, "done", checkpoint=deployed, report=str(result.report_path))
         self.get_logger().info(f"round {rnd.index} done: {deployed} published; {json.dumps(summary)}")
 
     def _set_training(self, progress: TrainingProgress) -> None:

@@ -51,6 +51,29 @@ def test_same_config_gives_identical_frames(target_frames):
     assert _digest(other) != _digest(target_frames)
 
 
+# Frame digests of a tiny scan of each room type in each domain. A change to scene generation
+# shows here first; when it is meant, bump SIM_VERSION (stale bags are then rewritten) and
+# replace the digests.
+_PINNED_DIGESTS = {
+    ("bedroom", "source"): "7f11987e0e970a7ee22144000fb9cadeaed912d5366c84a1e268ffbbe1cd392d",
+    ("bedroom", "target"): "dd842ab1e42fd1461431b83c8793bb6bea2f32d544944b91bcd7cf4ebb78e1b7",
+    ("living_room", "source"): "5962bc454288fec66194936fec646009ff7f105be916f855b8ca914a4396f239",
+    ("living_room", "target"): "0e37310ba3b1a0ceb7a2e2850ae83b07a4c08352783900ae25a1fbb9b3620af1",
+    ("kitchen", "source"): "d5ef430e52f0946107eaecd75d2dd2a108ffea061368f155a61a38ac735544fa",
+    ("kitchen", "target"): "9899bd236551dc0ee011014eb1e05c8e24aee806f1a516d6322b0cbd3c1bd080",
+    ("bathroom", "source"): "97f7f11b3c07823fceba545c1c379d3c743ef6e8d8219ae292d5870f94e49116",
+    ("bathroom", "target"): "1a014ea16a6d4c341193caa9a6b06320dc3c19888af4d1850d9d4b2c21aece7b",
+    ("office", "source"): "bee85be868c7ee643005e051d46b46d5b7cd7ce4f79dd9a1225b5ab56349218b",
+    ("office", "target"): "645bf7ef9b343fabd4b717b5da0d7bde9dcdb0677ca445a181e76710a869a9de",
+}
+
+
+@pytest.mark.parametrize("room_type, domain", list(_PINNED_DIGESTS))
+def test_scenes_match_pinned_digests(room_type, domain):
+    cfg = SimConfig(domain=domain, seed=ROOM_TYPES.index(room_type), frames=3, width=64, height=48)
+    assert _digest(iter_frames(cfg)) == _PINNED_DIGESTS[room_type, domain]
+
+
 def test_frame_contents(target_frames):
     cfg = SimConfig(domain="target", seed=1, frames=6, **SMALL)
     stamps = [f.stamp_ns for f in target_frames]

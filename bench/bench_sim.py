@@ -18,7 +18,7 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES, NYU40_NAMES
 from uda_ros.sim.config import SimConfig
 from uda_ros.sim.generate import _frames, build_scene, true_poses, write_sim_bag
-from uda_ros.sim.layout import room_type_of
+from uda_ros.sim.rooms import room_type_of
 
 
 def render_fps(cfg: SimConfig) -> tuple[float, float]:

@@ -16,7 +16,7 @@ from uda_ros.errors import InputError
 from uda_ros.sim import seeds
 from uda_ros.sim.config import SIM_VERSION, SimConfig
 from uda_ros.sim.generate import PROVENANCE_FILE, build_scene, iter_frames, true_poses, write_sim_bag
-from uda_ros.sim.layout import ROOM_TYPES, room_type_of
+from uda_ros.sim.rooms import ROOM_TYPES, room_type_of
 from uda_ros.sim.sensor import depth_measurement
 
 SMALL = {"width": 160, "height": 120}

@@ -88,9 +88,9 @@ class DomainStyle:
 
 # ------------------------------------------------------------------------------------------------
 # Palettes. Keys: NYU40 class name (or "room_type:class" to override per room type) -> part role
-# (or "*") -> looks. Roles used by uda_ros.sim.layout: body, front, top, frame, leg, handle, metal,
-# fabric, cushion, mattress, sheet, glass, screen, bezel, ceramic, basin, shade, art, paper,
-# plastic, foliage, pot, board, paint, slats.
+# (or "*") -> looks. Roles used by uda_ros.sim.furniture and uda_ros.sim.rooms: body, front, top,
+# frame, leg, handle, metal, fabric, cushion, mattress, sheet, glass, screen, bezel, ceramic, basin,
+# shade, art, paper, plastic, foliage, pot, board, paint, slats.
 
 _METAL = L((200, 220), (0.02, 0.08), (0.55, 0.75), spec=0.5, noise=0.03)
 _DARK_METAL = L((0, 360), (0.0, 0.05), (0.12, 0.22), spec=0.4, noise=0.03)

@@ -18,9 +18,9 @@ from uda_ros.io.atomic import atomic_path
 from uda_ros.sim import seeds
 from uda_ros.sim.appearance import STYLES, DomainStyle, MaterialSampler, MaterialTable
 from uda_ros.sim.config import SIM_VERSION, SimConfig
-from uda_ros.sim.layout import Room, build_room, room_type_of
 from uda_ros.sim.primitives import SceneMesh, merge
 from uda_ros.sim.render import Clearance, Lights, Renderer
+from uda_ros.sim.rooms import Room, build_room, room_type_of
 from uda_ros.sim.sensor import depth_measurement, rgb_measurement, scan_camera
 from uda_ros.sim.trajectory import camera_path, published_poses
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from uda_ros.sim.config import SimConfig
-from uda_ros.sim.layout import Room
+from uda_ros.sim.rooms import Room
 
 _WORLD_UP = np.array([0.0, 0.0, 1.0])
 

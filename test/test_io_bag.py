@@ -380,3 +380,66 @@ def test_mcap_ros2_reader_decodes_our_bag(tmp_path):
     assert got[T.pose][3].header.frame_id == FRAME_ID_MAP
     assert got[T.color_compressed][3].format == "jpeg"
     assert got["/uda/model/update"][3].data == "ckpt.pt"
+
+
+def read_mcap(path: Path, monkeypatch) -> tuple[list, list, list]:
+    """(decoded messages, metadata records, chunk compressions) of an MCAP file through the `mcap` reader.
+
+    The reader needs the `zstandard` package for zstd chunks (requirements.txt); where it is missing,
+    the same frames are inflated by the zstd module rosbags itself uses.
+    """
+    import mcap.stream_reader
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    try:
+        import zstandard  # noqa: F401
+    except ImportError:
+        from types import SimpleNamespace
+
+        from backports import zstd
+
+        monkeypatch.setattr(mcap.stream_reader, "zstandard", SimpleNamespace(decompress=lambda data, _size: zstd.decompress(data)))
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        messages = list(reader.iter_decoded_messages())
+        metadata = list(reader.iter_metadata())
+        chunks = [c.compression for c in reader.get_summary().chunk_indexes]
+    return messages, metadata, chunks
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_bags_carry_jazzy_metadata_version_9_and_open_compressed(tmp_path, monkeypatch, compression):
+    import yaml
+
+    from uda_ros.io.bag_writer import Rosbag2Writer
+
+    f = make_frame(0)
+    bag = tmp_path / "bag"
+    with Rosbag2Writer(bag, compression=compression) as writer:
+        conn = writer.add_connection(T.color, codec.IMAGE, typestore=codec.typestore())
+        writer.write(conn, f.stamp_ns, codec.serialize(codec.encode_color(f.rgb, f.stamp_ns)))
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (info["version"], info["ros_distro"], info["compression_mode"]) == (9, "jazzy", "")
+    with Reader(bag) as r:
+        assert r.ros_distro == "jazzy" and [c.topic for c in r.connections] == [T.color]
+        (_, _, raw), = list(r.messages())
+        np.testing.assert_array_equal(codec.decode_color(codec.deserialize(raw, codec.IMAGE), T.color), f.rgb)
+    messages, metadata, chunks = read_mcap(bag / "bag.mcap", monkeypatch)
+    assert chunks == ["zstd" if compression == "zstd" else ""]
+    assert bytes(messages[0][3].data) == f.rgb.tobytes()
+    (record,) = [m for m in metadata if m.name == "rosbag2"]
+    inside = yaml.safe_load(record.metadata["serialized_metadata"])
+    assert (inside["version"], inside["ros_distro"]) == (9, "jazzy")
+
+    # The sensor-bag writer writes the same.
+    write_bag(tmp_path / "sensor", [f])
+    info = yaml.safe_load((tmp_path / "sensor" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (info["version"], info["ros_distro"]) == (9, "jazzy")
+
+
+def test_unknown_compression_is_one_input_error(tmp_path):
+    from uda_ros.io.bag_writer import Rosbag2Writer
+
+    with pytest.raises(InputError, match="compression must be one of none, zstd, got 'lz5'"):
+        Rosbag2Writer(tmp_path / "bag", compression="lz5")

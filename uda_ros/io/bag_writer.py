@@ -4,19 +4,57 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 from types import TracebackType
 
 import numpy as np
 from rosbags.interfaces import Connection
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
+from uda_ros.errors import InputError
 from uda_ros.frames import Frame
 from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
 from uda_ros.io.topics import BagTopics
 
-# rosbag2 metadata version 8 is what ROS 2 Jazzy's own rosbag2 writes and reads.
-BAG_VERSION = 8
+# What ROS 2 Jazzy's own rosbag2 writes: metadata version 9 (QoS profiles as a YAML list), ros_distro jazzy.
+BAG_VERSION = 9
+ROS_DISTRO = "jazzy"
+COMPRESSIONS = ("none", "zstd")
+
+
+def _jazzy(metadata: str) -> str:
+    text, n = re.subn(r"^(\s*)ros_distro: \S+$", rf"\1ros_distro: {ROS_DISTRO}", metadata, flags=re.M)
+    if n != 1:
+        raise RuntimeError("rosbags' rosbag2 metadata has no single ros_distro line to set")
+    return text
+
+
+class Rosbag2Writer(Writer):
+    """rosbags' MCAP rosbag2 writer, writing what Jazzy's rosbag2 writes.
+
+    compression "zstd" compresses the MCAP chunks (rosbag2's storage-level compression, as
+    `ros2 bag record --storage-preset-profile zstd_fast`): the file stays an ordinary .mcap that
+    Foxglove, the mcap reader and rosbags open directly, unlike rosbag2's file mode (.mcap.zstd).
+    """
+
+    def __init__(self, path: str | os.PathLike, compression: str = "none") -> None:
+        if compression not in COMPRESSIONS:
+            raise InputError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
+        super().__init__(path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        if compression == "zstd":
+            self.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+
+    def close(self) -> None:
+        # rosbags names itself as ros_distro, both in metadata.yaml and in the copy inside the MCAP file.
+        storage = self.storage
+        assert storage is not None, "Rosbag2Writer.close before open"
+        close_storage = storage.close
+        storage.close = lambda version, metadata: close_storage(version, _jazzy(metadata))
+        super().close()
+        metadata = _jazzy(self.metapath.read_text())
+        with atomic_path(self.metapath) as tmp:
+            tmp.write_text(metadata)
 
 
 class BagWriter:
@@ -44,7 +82,7 @@ class BagWriter:
         self.color_format = color_format
         self.depth_encoding = depth_encoding
         self._stack: contextlib.ExitStack | None = None
-        self._writer: Writer | None = None
+        self._writer: Rosbag2Writer | None = None
         self._connections: dict[str, Connection] = {}
         self._last_stamp = -1
         self.frames_written = 0
@@ -53,7 +91,7 @@ class BagWriter:
         stack = contextlib.ExitStack()
         tmp = stack.enter_context(atomic_path(self.path))
         try:
-            writer = Writer(tmp, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+            writer = Rosbag2Writer(tmp)
             writer.open()
         except BaseException:
             stack.close()

@@ -131,8 +131,30 @@ bag_player_node:
 
 bag_recorder_node:
   ros__parameters:
+    # /camera/pose and /uda/round/status too, so that config/foxglove_layout.json shows the recording. The
+    # colour image is in the input bag (open both in Foxglove); add /uda/map/mesh to record the mesh, which
+    # makes the mapper build one every mesh_period_s (CPU it otherwise spends on mapping).
     topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
              /uda/labels/refined/informed, /uda/model/update,
              /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
-             /uda/labels/refined/informed/color]
+             /uda/labels/refined/informed/color, /camera/pose, /uda/round/status]
     qos_depth: 1000
+    compression: none              # or zstd: MCAP chunk compression (run_graph.sh --record-compression zstd)
+
+foxglove_bridge_node:              # run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json
+  ros__parameters:
+    host: 127.0.0.1                # this host only
+    port: 8765
+    color_transport: raw
+    color_topic: /camera/color/image_raw
+    color_compressed_topic: /camera/color/image_raw/compressed
+    label_color_topics: [/uda/labels/prediction/color, /uda/labels/multiview/color,
+                         /uda/labels/refined/grid/color, /uda/labels/refined/informed/color]
+    pose_topic: /camera/pose
+    camera_frame: camera_color_optical_frame
+    mesh_topic: /uda/map/mesh
+    round_status_topic: /uda/round/status
+    progress_period_s: 2.0
+    qos_depth: 2
+    qos_reliability: best_effort   # a slow viewer never holds a publisher up
+    log_period_s: 10.0

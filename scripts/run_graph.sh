@@ -2,11 +2,13 @@
 # Runs the uda_ros node graph on a bag, every node its own process, until the adaptation round(s)
 # are done; leaves RUNDIR/report.json + report.md as `uda-ros adapt` does.
 #
-#   scripts/run_graph.sh BAG [--test-bag BAG2] [--record OUTBAG] [--config FILE] [--name NAME] [--out RUNDIR]
-#                            [--timeout SECONDS] [--resume] [--quiet] [-p NODE:PARAM:=VALUE ...]
+#   scripts/run_graph.sh BAG [--test-bag BAG2] [--record OUTBAG [--record-compression zstd]] [--config FILE] [--name NAME]
+#                            [--out RUNDIR] [--timeout SECONDS] [--resume] [--quiet] [--foxglove [PORT]] [-p NODE:PARAM:=VALUE ...]
 #
 # --test-bag: cross-sequence protocol (all of BAG adapts, BAG2 is the test set), as `uda-ros adapt`.
 # RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
+# --record-compression zstd: the recording's MCAP chunks zstd-compressed (Foxglove, rosbags and the mcap reader open it).
+# --foxglove: also serve the graph to Foxglove on ws://127.0.0.1:PORT (default 8765; layout config/foxglove_layout.json).
 # -p sets one node's parameter, e.g. -p trainer_node:epochs:=1 -p render_node:mode:=every_n_keyframes.
 # Every 10 s a status line from the nodes' own counters (RUN/status), and a line per finished round; --quiet: none.
 # DDS traffic stays on this host in a private domain (scripts/ros_env.sh) unless ROS_DOMAIN_ID /
@@ -15,22 +17,25 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_graph: error: $*" >&2; exit 2; }
 
-ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node bag_player_node"
-BAG="" TEST_BAG="" RECORD="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0
+ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node foxglove_bridge_node bag_player_node"
+BAG="" TEST_BAG="" RECORD="" RECORD_COMPRESSION="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0 FOXGLOVE=""
 declare -A EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --test-bag) TEST_BAG="${2:?--test-bag needs BAG2}"; shift 2 ;;
     --record) RECORD="${2:?--record needs OUTBAG}"; shift 2 ;;
+    --record-compression) RECORD_COMPRESSION="${2:?--record-compression needs none or zstd}"; shift 2 ;;
     --config) CONFIG="${2:?--config needs FILE}"; shift 2 ;;
     --name) NAME="${2:?--name needs NAME}"; shift 2 ;;
     --out) OUT="${2:?--out needs RUNDIR}"; shift 2 ;;
     --timeout) TIMEOUT="${2:?--timeout needs SECONDS}"; shift 2 ;;
     --resume) RESUME=1; shift ;;
     --quiet) QUIET=1; shift ;;
+    --foxglove) FOXGLOVE=8765; shift
+                if [ $# -gt 0 ] && [[ "$1" =~ ^[0-9]+$ ]]; then FOXGLOVE="$1"; shift; fi ;;
     -p) spec="${2:?-p needs NODE:PARAM:=VALUE}"; node="${spec%%:*}"
         [ "$node" != "$spec" ] || die "-p $spec: expected NODE:PARAM:=VALUE"
         case " $ALL_NODES " in *" $node "*) ;; *) die "-p $spec: no node $node (nodes: $ALL_NODES)" ;; esac
@@ -45,6 +50,8 @@ done
 [ -z "$TEST_BAG" ] || [ -e "$TEST_BAG" ] || die "$TEST_BAG: no such bag"
 [ -f "$CONFIG" ] || die "$CONFIG: no such parameter file"
 [ -z "$RECORD" ] || [ ! -e "$RECORD" ] || die "$RECORD: already exists"
+case "$RECORD_COMPRESSION" in ""|none|zstd) ;; *) die "--record-compression $RECORD_COMPRESSION: expected none or zstd" ;; esac
+[ -z "$RECORD_COMPRESSION" ] || [ -n "$RECORD" ] || die "--record-compression needs --record OUTBAG"
 BAG="$(cd "$(dirname "$BAG")" && pwd)/$(basename "$BAG")"
 [ -z "$TEST_BAG" ] || TEST_BAG="$(cd "$(dirname "$TEST_BAG")" && pwd)/$(basename "$TEST_BAG")"
 NAME="${NAME:-$(basename "${BAG%.mcap}")}"
@@ -66,6 +73,7 @@ echo "[run_graph] bag $BAG -> $RUN (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $ROS_AUTOMATIC
 NODES=(segmentation_node mapping_node render_node refine_node trainer_node)
 [ -z "$RECORD" ] || NODES+=(bag_recorder_node)
 waited="$(IFS=,; echo "${NODES[*]}")"
+[ -z "$FOXGLOVE" ] || NODES+=(foxglove_bridge_node)  # a viewer, not waited for: the graph runs the same without it
 NODES+=(bag_player_node)
 declare -A PIDS=()
 start() {
@@ -73,13 +81,15 @@ start() {
   local args=(--ros-args --params-file "$CONFIG" -p "run_dir:=$RUN")
   local line
   while IFS= read -r line; do [ -z "$line" ] || args+=(-p "$line"); done <<< "${EXTRA[$node]:-}"
-  "$ROOT/.venv/bin/$node" "${args[@]}" "$@" >>"$RUN/logs/$node.log" 2>&1 &
+  "$ROOT/.venv/bin/python" -m "uda_ros.nodes.$node" "${args[@]}" "$@" >>"$RUN/logs/$node.log" 2>&1 &
   PIDS[$node]=$!
 }
 for node in "${NODES[@]}"; do
   case "$node" in
     bag_player_node) start "$node" -p "bag:=$BAG" ${TEST_BAG:+-p "test_bag:=$TEST_BAG"} -p "wait_for_nodes:=[$waited]" ;;
-    bag_recorder_node) start "$node" -p "output:=$RECORD" ;;
+    bag_recorder_node) start "$node" -p "output:=$RECORD" ${RECORD_COMPRESSION:+-p "compression:=$RECORD_COMPRESSION"} ;;
+    foxglove_bridge_node) start "$node" -p "port:=$FOXGLOVE"
+                          echo "[run_graph] Foxglove: open ws://127.0.0.1:$FOXGLOVE with the layout $ROOT/config/foxglove_layout.json" ;;
     *) start "$node" ;;
   esac
 done

@@ -1,8 +1,12 @@
 """Bag recorder node: chosen topics into an MCAP rosbag2 directory, atomically on close.
 
 Messages are written as they arrive on the wire (serialized CDR, no decoding), with the receive
-time as log time, like `ros2 bag record`. Topics are subscribed once the graph advertises them
-(checked every second), with the advertised type. The bag is written into a temporary sibling
+time as log time, like `ros2 bag record`. Topics are subscribed once a publisher offers them
+(checked every second), with the advertised type, and like `ros2 bag record` with the QoS the
+publishers offer (reliable only when they all are, transient local only when they all are, so a
+latched topic's last message is recorded even when it was published before the recorder joined);
+the offered profiles go into the bag's metadata, so a replay publishes latched topics latched.
+Metadata version 9 (Jazzy); `compression:=zstd` compresses the MCAP chunks. The bag is written into a temporary sibling
 directory and renamed to `output` when the node shuts down cleanly (SIGINT/SIGTERM); a killed
 recorder leaves only the temporary ".<name>.*.partial" directory, never a bag that looks complete.
 """
@@ -13,17 +17,40 @@ import contextlib
 from pathlib import Path
 
 from rclpy.node import Node
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW, TOPIC_PREDICTION, TOPIC_REFINED_GRID,
                                TOPIC_REFINED_INFORMED)
 from uda_ros.errors import InputError
 from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
-from uda_ros.io.bag_writer import BAG_VERSION
+from uda_ros.io.bag_writer import COMPRESSIONS, Rosbag2Writer
 from uda_ros.nodes import ros_convert as rc
 
 DEFAULT_TOPICS = [TOPIC_PREDICTION, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_MODEL_UPDATE]
+
+
+def _time(duration) -> QosTime:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return QosTime(sec, nsec)
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """An offered rclpy QoS profile as rosbags writes it into the metadata (same policy names as rmw's)."""
+    return Qos(QosHistory[profile.history.name], profile.depth, QosReliability[profile.reliability.name],
+               QosDurability[profile.durability.name], _time(profile.deadline), _time(profile.lifespan),
+               QosLiveliness[profile.liveliness.name], _time(profile.liveliness_lease_duration),
+               profile.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
+    """What `ros2 bag record` subscribes with: the strongest policies every publisher offers."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 class BagRecorderNode(Node):
@@ -32,7 +59,8 @@ class BagRecorderNode(Node):
         p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
         output = p("output", "", "rosbag2 directory to write (must not exist yet)")
         self.wanted = p("topics", DEFAULT_TOPICS, "topics to record")
-        depth = p("qos_depth", 1000, "subscription queue depth (recording should not lose messages)")
+        self._depth = p("qos_depth", 1000, "subscription queue depth (recording should not lose messages)")
+        compression = p("compression", "none", f"MCAP chunk compression: {' or '.join(COMPRESSIONS)}")
         if not output:
             raise InputError("parameter output is required (output:=BAGDIR)")
         self.output = Path(output)
@@ -42,9 +70,8 @@ class BagRecorderNode(Node):
         self._connections: dict = {}
         self._stack = contextlib.ExitStack()
         tmp = self._stack.enter_context(atomic_path(self.output, overwrite=False))
-        self._writer = Writer(tmp, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer = Rosbag2Writer(tmp, compression)
         self._writer.open()
-        self._qos = rc.stream_qos(depth)
         self._warn = rc.WarnOnce(self)
         self._discover()
         self.create_timer(1.0, self._discover)
@@ -55,12 +82,18 @@ class BagRecorderNode(Node):
         for topic in self.wanted:
             if topic in self._connections or topic not in advertised:
                 continue
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue  # only subscribers so far: no QoS to record with yet
             msgtype = advertised[topic][0]
-            self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=codec.typestore())
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=codec.typestore(), offered_qos_profiles=[bag_qos(q) for q in offered])
             self.counts[topic] = 0
+            qos = subscription_qos(offered, self._depth)
             self.create_subscription(rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, self._on_message(topic)),
-                                     self._qos, raw=True)
-            self.get_logger().info(f"recording {topic} ({msgtype})")
+                                     qos, raw=True)
+            self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
+                                   f"{qos.durability.name.lower()})")
 
     def _on_message(self, topic: str):
         def take(raw: bytes) -> None:

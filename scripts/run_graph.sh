@@ -142,6 +142,14 @@ while true; do
   fi
   sleep 1
 done
+# The final round's closing line: the trainer reports "done" a moment after it wrote the report.
+if [ "$QUIET" = 0 ] && [ -f "$RUN/report.json" ]; then
+  for _ in 1 2 3 4 5 6 7 8 9 10; do
+    round="$("$ROOT/.venv/bin/python" -m uda_ros.graph.progress "$RUN" 2>/dev/null | sed -n 2p)" || true
+    if [ -n "$round" ] && [ "$round" != "$last_round" ]; then echo "[run_graph] $round"; break; fi
+    sleep 0.5
+  done
+fi
 trap - INT TERM
 stop_all || result=1
 if [ -f "$RUN/report.json" ]; then

@@ -44,12 +44,14 @@ class Graph:
         self.procs: dict[str, subprocess.Popen] = {}
         self._starts: dict[str, int] = {}
 
-    def start(self, node: str, *params: str) -> subprocess.Popen:
-        """Start `node` (module uda_ros.nodes.<node>) with `-p` for each "name:=value"."""
+    def start(self, node: str, *params: str, remap: tuple[str, ...] = ()) -> subprocess.Popen:
+        """Start `node` (module uda_ros.nodes.<node>) with `-p` for each "name:=value", `-r` for each "from:=to"."""
         n = self._starts[node] = self._starts.get(node, 0) + 1
         args = [sys.executable, "-m", f"uda_ros.nodes.{node}", "--ros-args"]
         for p in params:
             args += ["-p", p]
+        for r in remap:
+            args += ["-r", r]
         log = open(self.logs / f"{node}.{n}.log", "w")  # noqa: SIM115 - closed with the process
         self.procs[node] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=ROOT)
         return self.procs[node]
@@ -123,13 +125,14 @@ def online_bag(tmp_path_factory) -> Path:
     return small_sim_bag(tmp_path_factory, 101, 60)
 
 
-def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int) -> tuple[Path, Path, str]:
-    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE; asserts it succeeded;
+def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int,
+                 options: tuple[str, ...] = ()) -> tuple[Path, Path, str]:
+    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE and `options`; asserts it succeeded;
     (run dir, recording, its standard output)."""
     run, rec = tmp_path / "graph", tmp_path / "recorded"
     env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
     cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(bag), "--out", str(run), "--record", str(rec),
-           "--timeout", str(timeout)] + [a for p in params for a in ("-p", p)]
+           "--timeout", str(timeout), *options] + [a for p in params for a in ("-p", p)]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 300)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))
     assert done.returncode == 0, done.stdout + done.stderr + logs
@@ -266,10 +269,16 @@ def briefly_trained_model(tmp_path_factory, random_model) -> Path:
 
 @pytest.mark.ros
 def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp_path, sim_bag, random_model):
+    import socket
+
     params = [f"trainer_node:model:={random_model}", f"segmentation_node:model:={random_model}",
               "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
               "trainer_node:label_timeout_s:=30.0"]
-    run, rec, stdout = run_graph_sh(tmp_path, sim_bag, params, timeout=600)
+    with socket.socket() as s:  # a free port for the Foxglove bridge, which runs beside the graph (no viewer)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run, rec, stdout = run_graph_sh(tmp_path, sim_bag, params, timeout=600, options=("--foxglove", str(port)))
+    assert f"Foxglove WebSocket server on ws://127.0.0.1:{port}" in (run / "logs" / "foxglove_bridge_node.log").read_text()
     status = [line for line in stdout.splitlines() if re.match(r"\[run_graph\] \d+ s: ", line)]
     assert status, stdout
     for stage in ("played", "segmented", "integrated", "keyframes", "rendered", "refined", "trainer:"):
@@ -277,6 +286,11 @@ def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp
     assert any(line.startswith("[run_graph] round 0 done") for line in stdout.splitlines()), stdout
     report = json.loads((run / "report.json").read_text())
     assert report["frames"]["scored"] == report["frames"]["adapt"] > 0 and 0 < report["coverage"]["mc_hit"] <= 1
+    # The report names the refine node's segmenter and times every stage, as `uda-ros adapt`'s does.
+    assert (report["config"]["segmenter"], report["config"]["mc_fill"]) == ("geometric", "nearest")
+    assert list(report["timing_s"]) == ["segment", "integrate", "render", "refine", "train", "evaluate", "total"]
+    assert all(v > 0 for v in report["timing_s"].values()), report["timing_s"]
+    assert "segmenter: geometric" in (run / "report.md").read_text()
     topics = recorded(rec)
     for topic in ("/uda/labels/prediction", "/uda/labels/multiview", "/uda/labels/refined/grid"):
         colour = topics[f"{topic}/color"]

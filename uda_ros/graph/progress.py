@@ -67,6 +67,23 @@ class TrainingProgress:
                 "eta_s": round(elapsed * (total - done) / done, 1) if done else None}
 
 
+#: `uda-ros adapt`'s timing stages that the graph's nodes time: stage -> (node, its status field).
+STAGE_SECONDS = {"segment": ("segmentation_node", "segment_s"), "integrate": ("mapping_node", "integrate_s"),
+                 "render": ("render_node", "render_s"), "refine": ("refine_node", "refine_s")}
+
+
+def stage_seconds(progress: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """Each stage's busy seconds so far, from the nodes' counters; a node that has not reported is left out."""
+    return {stage: float(progress[node][field]) for stage, (node, field) in STAGE_SECONDS.items()
+            if field in progress.get(node, {})}
+
+
+def node_settings(progress: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """What other nodes were run with that the trainer's report.json config names (segmenter, Y^MC fill)."""
+    return {"segmenter": progress.get("refine_node", {}).get("segmenter", "unknown"),
+            "mc_fill": progress.get("render_node", {}).get("mc_fill", "unknown")}
+
+
 def _duration(seconds: float) -> str:
     seconds = int(round(seconds))
     return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"

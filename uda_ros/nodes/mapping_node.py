@@ -63,6 +63,7 @@ class MappingNode(Node):
         self.intrinsics = None
         self.acked = {"integrated": 0, "skipped": 0}
         self._since_snapshot = 0
+        self.integrate_s = 0.0  # summed integration time, as `uda-ros adapt` times its integrate stage
         self._mesh_integrated = 0  # an empty map has no mesh to show
         self._warn = rc.WarnOnce(self)
         self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=capacity)
@@ -83,7 +84,8 @@ class MappingNode(Node):
         if mesh_period > 0:
             self.create_timer(mesh_period, rc.guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
         self.create_timer(log_period, self._report)
-        rc.report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"]})
+        rc.report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"],
+                                                   "integrate_s": round(self.integrate_s, 2)})
 
     def _on_sequence(self, raw: bytes) -> None:
         self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
@@ -114,11 +116,13 @@ class MappingNode(Node):
         elif self.intrinsics is None:
             self._warn(self.depth_topic, f"frame at {stamp} ns: no camera_info received yet; frame not integrated")
         else:
+            t0 = time.perf_counter()
             try:
                 done = self.tsdf.integrate(parts[self.depth_topic], self.intrinsics, parts[self.pose_topic],
                                            parts[self.pred_topic])
             except (ValueError, MapMemoryError) as exc:  # depth, labels and camera_info disagree in size; map full
                 self._warn(self.depth_topic, f"frame at {stamp} ns not integrated: {exc}")
+            self.integrate_s += time.perf_counter() - t0
         status = "integrated" if done else "skipped"
         self.acked[status] += 1
         self._ack.publish(rc.stamp_header(stamp, status))

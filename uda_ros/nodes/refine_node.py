@@ -101,7 +101,8 @@ class RefineNode(Node):
         self._worker = threading.Thread(target=self._refine_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
-        rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped})
+        rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
+                                                   "refine_s": round(self.seconds, 2), "segmenter": segmenter})
 
     def _on_info(self, topic: str):
         def take(raw: bytes) -> None:

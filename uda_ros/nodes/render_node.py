@@ -83,6 +83,7 @@ class RenderNode(Node):
         self._last_pose_stamp = -1
         self._final_requested = False
         self.rendered = 0  # Y^MC published, over all rounds
+        self.render_s = 0.0  # summed ray-casting time, as `uda-ros adapt` times its render stage
         self._round_started_at = 0.0
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -108,6 +109,7 @@ class RenderNode(Node):
         self._worker.start()
         self.create_timer(log_period, self._report)
         rc.report_progress(self, run_dir, lambda: {"keyframes": len(self.scheduler.keyframes), "rendered": self.rendered,
+                                                   "render_s": round(self.render_s, 2), "mc_fill": self.render_cfg.fill,
                                                    "rounds_started": self.scheduler.rounds_started})
 
     # --- inputs -------------------------------------------------------------------------------------
@@ -254,7 +256,9 @@ class RenderNode(Node):
             w, h, fx, fy, cx, cy = self.store.get(stamp, "camera").tolist()
             # No pose: all unlabeled, published so the round is complete; the trainer skips it (rnd.unposed).
             pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None
+            t_render = time.perf_counter()
             out = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose)
+            self.render_s += time.perf_counter() - t_render
             self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
             self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
             self.rendered += 1

@@ -58,6 +58,7 @@ class SegmentationNode(Node):
         self._updates: KeepLatest[str] = KeepLatest()
         self.processed = 0
         self.latency_s = 0.0  # summed receive-to-publish time of processed frames
+        self.segment_s = 0.0  # summed network time, as `uda-ros adapt` times its segment stage
         self.swaps = 0
         self._pub = rc.LabelPublisher(self, out_topic, qos, color=self._color_labels)
         self._workers = [threading.Thread(target=self._segment_loop, daemon=True),
@@ -72,7 +73,8 @@ class SegmentationNode(Node):
         self.create_subscription(rc.ros_type(codec.STRING), update_topic,
                                  rc.guarded(self, self._warn, update_topic, self._on_update), rc.latched_qos(), raw=True)
         self.create_timer(self._log_period, self._report)
-        rc.report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps})
+        rc.report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps,
+                                                   "segment_s": round(self.segment_s, 2)})
 
     def _on_update(self, raw: bytes) -> None:
         path = rc.decode(raw, codec.STRING, "model update").data
@@ -88,7 +90,9 @@ class SegmentationNode(Node):
             try:
                 msg = rc.decode(raw, msgtype, topic)
                 rgb = codec.decode_color(msg, topic)
+                t0 = time.perf_counter()
                 labels = self.predictor.predict(rgb)
+                self.segment_s += time.perf_counter() - t0
                 self._pub.publish(labels, codec.stamp_ns(msg), msg.header.frame_id)
             except (InputError, ValueError) as exc:
                 self._warn(topic, str(exc))

@@ -28,7 +28,7 @@ from uda_ros.constants import (STRATEGIES, TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, 
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.graph.frame_store import FrameStore
-from uda_ros.graph.progress import TrainingProgress
+from uda_ros.graph.progress import TrainingProgress, node_settings, read_progress, stage_seconds
 from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
@@ -232,16 +232,19 @@ class TrainerNode(Node):
                     self.round = None
 
     def _train(self, rnd: Round, complete: int) -> None:
-        from uda_ros.eval.report import write_json
+        from uda_ros.eval.report import add_stage_timing, write_json
 
         self._status(rnd, "training", keyframes=complete)
         out = self._round_dir(rnd.index)
         config = {"graph": True, "bag": self.sequence.source, "test_bag": None, "labels_topic": None,
-                  "model": str(self.model_path), "model_name": self.model_name}
+                  "model": str(self.model_path), "model_name": self.model_name,
+                  **node_settings(read_progress(self.run_dir))}
         try:
             result = run_round(rnd, self.frames, self._labels(rnd), self.test, self.source_model, self.cfg, out,
                                report_dir=self.run_dir if rnd.final else out, config=config,
                                log=self.get_logger().info, on_training=self._set_training)
+            # The other stages ran in the other nodes, which time them in RUN_DIR/status.
+            result.report = add_stage_timing(result.report_path.parent, stage_seconds(read_progress(self.run_dir)))
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")

@@ -12,12 +12,18 @@
   <maintainer email="uda-ros@example.org">uda_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every ROS package the code imports or names a message type of (test/test_packaging.py checks). -->
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <!-- Python packages from PyPI (requirements.txt), with no rosdep key: foxglove-sdk (the live view),
+       rosbags and mcap (bags), torch, open3d. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -141,6 +141,22 @@ bag_recorder_node:
     qos_depth: 1000
     compression: none              # or zstd: MCAP chunk compression (run_graph.sh --record-compression zstd)
 
+pose_relay_node:                   # run_graph.sh --pose-relay, or on a robot: body poses -> /camera/pose (docs/ROBOT.md)
+  ros__parameters:
+    input_topic: /odom
+    input_type: odometry           # or pose_stamped
+    stamp_topic: /camera/color/camera_info
+    stamp_type: camera_info        # or image, compressed_image
+    output_topic: /camera/pose
+    extrinsic_translation: [0.0, 0.0, 0.0]           # camera optical frame origin in the body frame (m)
+    extrinsic_rotation: [-0.5, 0.5, -0.5, 0.5]       # body -> optical, quaternion x, y, z, w (REP-103)
+    tolerance_s: 0.05
+    wait_s: 1.0
+    world_frame: ""                # "" = the body poses' frame_id
+    qos_depth: 100
+    qos_reliability: reliable
+    log_period_s: 10.0
+
 foxglove_bridge_node:              # run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json
   ros__parameters:
     host: 127.0.0.1                # this host only

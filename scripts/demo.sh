@@ -2,7 +2,7 @@
 # The main job on the embedded default model: a synthetic target-domain scene (or the bag you
 # give), adapted online by the ROS 2 node graph (scripts/run_graph.sh), then the table printed.
 #
-#   scripts/demo.sh [BAG] [run_graph.sh options...]
+#   scripts/demo.sh [BAG] [run_graph.sh options...]     e.g. --foxglove: watch it live in Foxglove
 #
 # Results: runs/demo-<time>/report.json, report.md and figures (rgb | Y* | Y^MC | Y^IR | GT).
 set -euo pipefail

@@ -3,12 +3,15 @@
 # are done; leaves RUNDIR/report.json + report.md as `uda-ros adapt` does.
 #
 #   scripts/run_graph.sh BAG [--test-bag BAG2] [--record OUTBAG [--record-compression zstd]] [--config FILE] [--name NAME]
-#                            [--out RUNDIR] [--timeout SECONDS] [--resume] [--quiet] [--foxglove [PORT]] [-p NODE:PARAM:=VALUE ...]
+#                            [--out RUNDIR] [--timeout SECONDS] [--resume] [--quiet] [--foxglove [PORT]] [--pose-relay]
+#                            [-p NODE:PARAM:=VALUE ...]
 #
 # --test-bag: cross-sequence protocol (all of BAG adapts, BAG2 is the test set), as `uda-ros adapt`.
 # RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
 # --record-compression zstd: the recording's MCAP chunks zstd-compressed (Foxglove, rosbags and the mcap reader open it).
 # --foxglove: also serve the graph to Foxglove on ws://127.0.0.1:PORT (default 8765; layout config/foxglove_layout.json).
+# --pose-relay: the bag's poses are of the robot's body: played on /body/pose, pose_relay_node makes /camera/pose
+#   (its extrinsic: the pose_relay_node section of the parameter file, or -p pose_relay_node:extrinsic_translation:=[..]).
 # -p sets one node's parameter, e.g. -p trainer_node:epochs:=1 -p render_node:mode:=every_n_keyframes.
 # Every 10 s a status line from the nodes' own counters (RUN/status), and a line per finished round; --quiet: none.
 # DDS traffic stays on this host in a private domain (scripts/ros_env.sh) unless ROS_DOMAIN_ID /
@@ -17,11 +20,11 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '2,19p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_graph: error: $*" >&2; exit 2; }
 
-ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node foxglove_bridge_node bag_player_node"
-BAG="" TEST_BAG="" RECORD="" RECORD_COMPRESSION="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0 FOXGLOVE=""
+ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node pose_relay_node foxglove_bridge_node bag_player_node"
+BAG="" TEST_BAG="" RECORD="" RECORD_COMPRESSION="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0 FOXGLOVE="" POSE_RELAY=0
 declare -A EXTRA=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -34,6 +37,7 @@ while [ $# -gt 0 ]; do
     --timeout) TIMEOUT="${2:?--timeout needs SECONDS}"; shift 2 ;;
     --resume) RESUME=1; shift ;;
     --quiet) QUIET=1; shift ;;
+    --pose-relay) POSE_RELAY=1; shift ;;
     --foxglove) FOXGLOVE=8765; shift
                 if [ $# -gt 0 ] && [[ "$1" =~ ^[0-9]+$ ]]; then FOXGLOVE="$1"; shift; fi ;;
     -p) spec="${2:?-p needs NODE:PARAM:=VALUE}"; node="${spec%%:*}"
@@ -72,6 +76,7 @@ echo "[run_graph] bag $BAG -> $RUN (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $ROS_AUTOMATIC
 
 NODES=(segmentation_node mapping_node render_node refine_node trainer_node)
 [ -z "$RECORD" ] || NODES+=(bag_recorder_node)
+[ "$POSE_RELAY" = 0 ] || NODES+=(pose_relay_node)
 waited="$(IFS=,; echo "${NODES[*]}")"
 [ -z "$FOXGLOVE" ] || NODES+=(foxglove_bridge_node)  # a viewer, not waited for: the graph runs the same without it
 NODES+=(bag_player_node)
@@ -86,7 +91,10 @@ start() {
 }
 for node in "${NODES[@]}"; do
   case "$node" in
-    bag_player_node) start "$node" -p "bag:=$BAG" ${TEST_BAG:+-p "test_bag:=$TEST_BAG"} -p "wait_for_nodes:=[$waited]" ;;
+    bag_player_node) relay=()
+                     [ "$POSE_RELAY" = 0 ] || relay=(-r "/camera/pose:=/body/pose")  # the bag's body poses, for the relay
+                     start "$node" -p "bag:=$BAG" ${TEST_BAG:+-p "test_bag:=$TEST_BAG"} -p "wait_for_nodes:=[$waited]" "${relay[@]}" ;;
+    pose_relay_node) start "$node" -p "input_topic:=/body/pose" -p "input_type:=pose_stamped" ;;
     bag_recorder_node) start "$node" -p "output:=$RECORD" ${RECORD_COMPRESSION:+-p "compression:=$RECORD_COMPRESSION"} ;;
     foxglove_bridge_node) start "$node" -p "port:=$FOXGLOVE"
                           echo "[run_graph] Foxglove: open ws://127.0.0.1:$FOXGLOVE with the layout $ROOT/config/foxglove_layout.json" ;;

@@ -385,8 +385,8 @@ def test_mcap_ros2_reader_decodes_our_bag(tmp_path):
 def read_mcap(path: Path, monkeypatch) -> tuple[list, list, list]:
     """(decoded messages, metadata records, chunk compressions) of an MCAP file through the `mcap` reader.
 
-    The reader needs the `zstandard` package for zstd chunks (requirements.txt); where it is missing,
-    the same frames are inflated by the zstd module rosbags itself uses.
+    The reader inflates zstd chunks with the `zstandard` package, which this environment does not pin;
+    where it is missing, the same frames are inflated by the zstd module rosbags itself uses.
     """
     import mcap.stream_reader
     from mcap.reader import make_reader

@@ -1,7 +1,5 @@
 """The console status line of scripts/run_graph.sh, from the nodes' own counters (uda_ros.graph.progress)."""
 
-import json
-
 from uda_ros.graph.progress import TrainingProgress, main, read_progress, round_line, status_line, write_progress
 
 
@@ -35,7 +33,7 @@ def test_status_line_names_every_stage_from_the_nodes_counters(tmp_path, capsys)
 
 
 def test_graph_report_names_the_nodes_settings_and_carries_adapts_timing_table(tmp_path):
-    from uda_ros.eval.report import add_stage_timing, render_markdown, write_json, write_text
+    from uda_ros.eval.report import render_markdown
     from uda_ros.graph.progress import node_settings, stage_seconds
 
     assert node_settings({}) == {"segmenter": "unknown", "mc_fill": "unknown"}
@@ -47,15 +45,13 @@ def test_graph_report_names_the_nodes_settings_and_carries_adapts_timing_table(t
     assert node_settings(progress) == {"segmenter": "sam", "mc_fill": "nearest"}
     assert stage_seconds(progress) == {"segment": 12.5, "integrate": 3.25, "render": 1.0, "refine": 4.0}
 
+    # what run_round writes with stage_timing: the nodes' stages first, then its own
+    timing = {**stage_seconds(progress), "train": 20.0, "evaluate": 2.0, "total": 22.5}
     report = {"config": {"bag": "b", "voxel_size": 0.05, **node_settings(progress)}, "frames": {"adapt": 9},
-              "adapted": {"pt": 30.0}, "timing_s": {"train": 20.0, "evaluate": 2.0, "total": 22.5}}
-    write_json(tmp_path / "report.json", report)
-    write_text(tmp_path / "report.md", render_markdown(report, ["pseudo_labels.png", "miou.png"]))
-    amended = add_stage_timing(tmp_path, stage_seconds(progress))
-    assert list(amended["timing_s"]) == ["segment", "integrate", "render", "refine", "train", "evaluate", "total"]
-    md = (tmp_path / "report.md").read_text()
+              "adapted": {"pt": 30.0}, "timing_s": timing}
+    assert list(timing) == ["segment", "integrate", "render", "refine", "train", "evaluate", "total"]
+    md = render_markdown(report, ["pseudo_labels.png", "miou.png"])
     assert "segmenter: sam" in md and "Y^MC fill: nearest" in md
     assert "| segment | integrate | render | refine | train | evaluate | total |" in md
     assert "| 12.5 | 3.2 | 1.0 | 4.0 | 20.0 | 2.0 | 22.5 |" in md  # 3.25 -> 3.2: Python rounds half to even
     assert "![pseudo_labels](pseudo_labels.png)" in md and "![miou](miou.png)" in md
-    assert json.loads((tmp_path / "report.json").read_text()) == amended

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any
 
@@ -28,18 +27,6 @@ def write_text(path: str | Path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
     return path
-
-
-def add_stage_timing(report_dir: str | Path, stages: dict[str, float]) -> dict[str, Any]:
-    """Puts stage seconds measured outside the report's writer (the graph's nodes) before report.json's timing_s,
-    and renders report.md again with the figures it already names; returns the report."""
-    report_dir = Path(report_dir)
-    report = json.loads((report_dir / "report.json").read_text())
-    figures = re.findall(r"^!\[[^\]]*\]\(([^)]+)\)$", (report_dir / "report.md").read_text(), flags=re.M)
-    report["timing_s"] = {**{k: round(v, 2) for k, v in stages.items()}, **report.get("timing_s", {})}
-    write_text(report_dir / "report.md", render_markdown(report, figures))
-    write_json(report_dir / "report.json", report)
-    return report
 
 
 def _ordered(section: dict[str, float]) -> list[tuple[str, float]]:

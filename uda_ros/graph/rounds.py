@@ -262,7 +262,7 @@ def complete_keyframes(rnd: Round, frames: FrameStore, labels: FrameStore, sets:
 
 def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameStore, source_model, cfg: TrainerConfig,
               out: Path, *, report_dir: Path | None = None, config: Mapping[str, Any] | None = None,
-              log: Callable[[str], None] = print,
+              stage_timing: Mapping[str, float] | None = None, log: Callable[[str], None] = print,
               on_training: Callable[[TrainingProgress], None] | None = None) -> RoundResult:
     """Fine-tunes the round's strategies on its complete keyframes, evaluates on the test frames, writes a report.
 
@@ -347,7 +347,7 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
         report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in hits], [gt for _, gt in hits])}
     report["config"] = {**(config or {}), **asdict(cfg), "strategies": strategies, "round": rnd.index,
                         "final": rnd.final, "voxel_size": rnd.voxel_size, "map_snapshot": rnd.map_snapshot}
-    report["timing_s"] = {k: round(v, 2) for k, v in timing.items()}
+    report["timing_s"] = {k: round(v, 2) for k, v in {**(stage_timing or {}), **timing}.items()}
     result.report = report
     result.report_path = write_run_report(report_dir, report, images=images, label_sets=label_sets, gts=gts,
                                           evaluation=evaluation, figure_rows=cfg.figure_rows)

@@ -233,19 +233,18 @@ class TrainerNode(Node):
                     self.round = None
 
     def _train(self, rnd: Round, complete: int) -> None:
-        from uda_ros.eval.report import add_stage_timing, write_json
+        from uda_ros.eval.report import write_json
 
         self._status(rnd, "training", keyframes=complete)
         out = self._round_dir(rnd.index)
+        progress = read_progress(self.run_dir)  # the other nodes' settings and busy seconds (RUN_DIR/status)
         config = {"graph": True, "bag": self.sequence.source, "test_bag": None, "labels_topic": None,
-                  "model": str(self.model_path), "model_name": self.model_name,
-                  **node_settings(read_progress(self.run_dir))}
+                  "model": str(self.model_path), "model_name": self.model_name, **node_settings(progress)}
         try:
             result = run_round(rnd, self.frames, self._labels(rnd), self.test, self.source_model, self.cfg, out,
                                report_dir=self.run_dir if rnd.final else out, config=config,
-                               log=self.get_logger().info, on_training=self._set_training)
-            # The other stages ran in the other nodes, which time them in RUN_DIR/status.
-            result.report = add_stage_timing(result.report_path.parent, stage_seconds(read_progress(self.run_dir)))
+                               stage_timing=stage_seconds(progress), log=self.get_logger().info,
+                               on_training=self._set_training)
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")

@@ -34,10 +34,14 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES, STRATEGIES
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.progress import TrainingProgress
 from uda_ros.pipeline.stages import (
+    TRAINING_LABELS,
     FinetuneConfig,
+    epochs_for,
     evaluate_models,
     finetune,
+    hit_fraction,
     label_sets_needed,
     pseudo_label_quality,
     write_run_report,
@@ -85,6 +89,8 @@ def parse_round_status(text: str) -> dict[str, Any]:
 
 
 RoundMode = Literal["end_of_sequence", "every_n_keyframes"]
+#: Label-store name of the render node's per-keyframe hit mask (1 = the Y^MC pixel came from a real map hit).
+MC_HIT = "mc_hit"
 ROUND_MODES: tuple[str, ...] = ("end_of_sequence", "every_n_keyframes")
 
 
@@ -199,20 +205,22 @@ class Round:
     map_snapshot: str = ""
     map_frames_integrated: int = 0
     voxel_size: float | None = None
+    #: Keyframes without a valid pose (filled in by the render node): no Y^MC, so neither trained on nor scored.
+    unposed: tuple[int, ...] = ()
 
     def to_json(self) -> str:
-        return json.dumps({**asdict(self), "keyframes": list(self.keyframes)})
+        return json.dumps({**asdict(self), "keyframes": list(self.keyframes), "unposed": list(self.unposed)})
 
     @classmethod
     def from_json(cls, text: str) -> "Round":
         """Raises ValueError for text that is not a round announcement (types and keyframe order checked)."""
         try:
             data = json_object(text, {"index": int, "keyframes": list, "final": bool, "map_snapshot": str,
-                                      "map_frames_integrated": int, "voxel_size": (int, float)},
+                                      "map_frames_integrated": int, "voxel_size": (int, float), "unposed": list},
                                required=("index", "keyframes", "final"))
-            keyframes = data["keyframes"]
-            if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in keyframes):
-                raise ValueError("keyframes must be stamps (integers >= 0)")
+            keyframes, unposed = data["keyframes"], data.get("unposed") or []
+            if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in (*keyframes, *unposed)):
+                raise ValueError("keyframes and unposed must be stamps (integers >= 0)")
             if any(b <= a for a, b in zip(keyframes, keyframes[1:])):
                 raise ValueError("keyframe stamps must increase")
             if data["index"] < 0 or (data.get("voxel_size") is not None and not data["voxel_size"] > 0):
@@ -220,7 +228,7 @@ class Round:
         except ValueError as exc:
             raise ValueError(f"not a round announcement: {exc}") from None
         return cls(data["index"], tuple(keyframes), data["final"], data.get("map_snapshot") or "",
-                   data.get("map_frames_integrated") or 0, data.get("voxel_size"))
+                   data.get("map_frames_integrated") or 0, data.get("voxel_size"), tuple(unposed))
 
 
 class RoundScheduler:
@@ -360,7 +368,8 @@ def _test_pair(test: FrameStore, stamp: int, log: Callable[[str], None]) -> tupl
 
 def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameStore, source_model, cfg: TrainerConfig,
               out: Path, *, report_dir: Path | None = None, config: Mapping[str, Any] | None = None,
-              log: Callable[[str], None] = print) -> RoundResult:
+              stage_timing: Mapping[str, float] | None = None, log: Callable[[str], None] = print,
+              on_training: Callable[[TrainingProgress], None] | None = None) -> RoundResult:
     """Fine-tunes the round's strategies on its complete keyframes, evaluates on the test frames, writes a report.
 
     frames holds rgb, pt (Y*) and optionally gt per keyframe; labels the round's label sets; test
@@ -375,18 +384,26 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
 
     t_round = time.perf_counter()
     sets = cfg.label_sets(rnd.final)
-    stamps, images, label_sets, gts, skipped = load_keyframes(complete_keyframes(rnd, frames, labels, sets), frames,
-                                                              labels, sets)
+    unposed = set(rnd.unposed)
+    stamps, images, label_sets, gts, skipped = load_keyframes(
+        [s for s in complete_keyframes(rnd, frames, labels, sets) if s not in unposed], frames, labels, sets)
     if skipped:
         log(f"round {rnd.index}: {len(skipped)} keyframes skipped, their stored arrays do not fit "
             f"(first: {skipped[0]})")
-    log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete ({', '.join(['pt', *sets])})")
+    log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete and posed "
+        f"({', '.join(['pt', *sets])}; {len(unposed)} without pose)")
 
     report: dict[str, Any] = {}
     per_class: dict[str, dict] = {"pseudo_labels": {}, "adapted": {}}
-    if stamps and all(g is not None for g in gts):
+    scored = bool(stamps) and all(g is not None for g in gts)
+    if scored:
         report["pseudo_labels"], per_class["pseudo_labels"] = pseudo_label_quality(label_sets, gts)
 
+    trained = cfg.trained(rnd.final)
+    progress = TrainingProgress(list(trained), {s: epochs_for(s, cfg.epochs) for s in trained},
+                                {s: len(stamps) * len(TRAINING_LABELS[s]) for s in trained})
+    if on_training is not None:
+        on_training(progress)
     out.mkdir(parents=True, exist_ok=True)
     model_name = getattr(source_model, "model_name", None)
     ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device)
@@ -394,14 +411,17 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
     models = {"pt": source_model}
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    for strategy in cfg.trained(rnd.final):
+    for strategy in trained:
+        progress.start(strategy)
         final_ckpt = out / f"{strategy}.pt"
         if final_ckpt.is_file():
             log(f"round {rnd.index}: {strategy} already trained, loading {final_ckpt}")
             models[strategy], _ = load_checkpoint(final_ckpt, model_name, device=cfg.device)
         else:
             model = finetune(copy.deepcopy(source_model), images, label_sets, strategy, ftcfg,
-                             checkpoint_path=out / f"{strategy}.train.pt", progress=False, log=log)
+                             checkpoint_path=out / f"{strategy}.train.pt", progress=False,
+                             log=lambda text, s=strategy: log(f"round {rnd.index}, {s}: {text}"),
+                             on_batch=lambda n, s=strategy: progress.add(s, n))
             save_checkpoint(model, final_ckpt, model_name=model_name,
                             meta={"strategy": strategy, "round": rnd.index, "keyframes": len(stamps)})
             (out / f"{strategy}.train.pt").unlink(missing_ok=True)
@@ -427,10 +447,21 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
 
     report_dir = report_dir or out
     report["per_class"] = per_class
-    report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": rnd.map_frames_integrated}
+    report["frames"] = {"adapt": len(rnd.keyframes), "test": evaluation.frames, "integrated": rnd.map_frames_integrated,
+                        "scored": len(stamps) if scored else 0}
+    hits = []
+    for s, gt, rgb in zip(stamps, gts, images):
+        hit = labels.get(s, MC_HIT) if labels.has(s, MC_HIT) else None
+        if hit is not None and hit.shape != rgb.shape[:2]:
+            log(f"round {rnd.index}: keyframe {s} ns: hit mask is {hit.shape}, its colour image {rgb.shape[:2]}; "
+                "left out of coverage")
+        elif hit is not None:
+            hits.append((hit.astype(bool), gt))
+    if hits:  # the render node's hit masks: which Y^MC pixels came from a real map hit
+        report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in hits], [gt for _, gt in hits])}
     report["config"] = {**(config or {}), **asdict(cfg), "strategies": strategies, "round": rnd.index,
                         "final": rnd.final, "voxel_size": rnd.voxel_size, "map_snapshot": rnd.map_snapshot}
-    report["timing_s"] = {k: round(v, 2) for k, v in timing.items()}
+    report["timing_s"] = {k: round(v, 2) for k, v in {**(stage_timing or {}), **timing}.items()}
     result.report = report
     result.report_path = write_run_report(report_dir, report, images=images, label_sets=label_sets, gts=gts,
                                           evaluation=evaluation, figure_rows=cfg.figure_rows)

@@ -26,12 +26,13 @@ from rclpy.node import Node
 from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics
-from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS,
-                           TOPIC_SEQUENCE)
+from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_ROUND,
+                           TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import (KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler, SequenceInfo,
                                   parse_round_status)
 from uda_ros.io import image_codec as codec
+from uda_ros.mapping.config import RenderConfig
 from uda_ros.mapping.label_renderer import LabelRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
 from uda_ros.nodes import ros_convert as rc
@@ -48,6 +49,8 @@ class RenderNode(Node):
         snapshot = p("snapshot", "", "map snapshot to render from when the mapper's snapshot service does not "
                                      "answer (empty: RUN_DIR/mapping/map.npz)")
         try:
+            self.render_cfg = RenderConfig(p("mc_fill", RenderConfig.fill, "Y^MC pixels without a map hit: nearest (the "
+                                             "class of the nearest pixel with a hit) or none (left 0)"))
             rounds = RoundConfig(p("mode", "end_of_sequence", "end_of_sequence or every_n_keyframes"),
                                  p("every_n", 50, "every_n_keyframes: new keyframes per round"))
             keyframes = KeyframeConfig(p("keyframe_stride", 1, "every n-th posed adapt frame is a keyframe candidate"),
@@ -62,6 +65,7 @@ class RenderNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
 
         self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
         self.state_path = run_dir / "render" / "state.json"
@@ -79,6 +83,8 @@ class RenderNode(Node):
         self._unposed: collections.deque[int] = collections.deque(maxlen=100)  # camera_info stamps without pose yet
         self._last_pose_stamp = -1
         self._final_requested = False
+        self.rendered = 0  # Y^MC published, over all rounds
+        self.render_s = 0.0  # summed ray-casting time, as `uda-ros adapt` times its render stage
         self._round_started_at = 0.0
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -87,7 +93,8 @@ class RenderNode(Node):
 
         self._keyframe_pub = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_KEYFRAME, rc.stream_qos(100))
         self._round_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND, rc.latched_qos())
-        self._labels_pub = self.create_publisher(rc.ros_type(codec.IMAGE), out_topic, rc.stream_qos(1000))
+        self._labels_pub = rc.LabelPublisher(self, out_topic, rc.stream_qos(1000), color=color_labels)
+        self._hit_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, rc.stream_qos(1000))
         self._snapshot_client = self.create_client(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_MAP_SNAPSHOT)
         self.create_service(rc.ros_type("std_srvs/srv/Trigger"), SERVICE_ADAPT, self._on_adapt)
         self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
@@ -102,6 +109,9 @@ class RenderNode(Node):
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
+        rc.report_progress(self, run_dir, lambda: {"keyframes": len(self.scheduler.keyframes), "rendered": self.rendered,
+                                                   "render_s": round(self.render_s, 2), "mc_fill": self.render_cfg.fill,
+                                                   "rounds_started": self.scheduler.rounds_started})
 
     # --- inputs -------------------------------------------------------------------------------------
 
@@ -234,20 +244,26 @@ class RenderNode(Node):
             self._final_requested = self._final_requested and not final
             self._save_state()
         rnd = dataclasses.replace(rnd, map_snapshot=str(path), map_frames_integrated=tsdf.frames_integrated,
-                                  voxel_size=tsdf.cfg.voxel_size)
+                                  voxel_size=tsdf.cfg.voxel_size,
+                                  unposed=tuple(s for s in rnd.keyframes if not self.store.has(s, "pose")))
         self._round_started_at = time.monotonic()
         self._round_pub.publish(rc.string(rnd.to_json()))
         self.get_logger().info(f"round {rnd.index} ({'final' if final else 'online'}): {len(rnd.keyframes)} keyframes, "
                                f"map of {tsdf.frames_integrated} frames")
         self._await_collecting(rnd)
-        renderer = LabelRenderer(tsdf)
+        renderer = LabelRenderer(tsdf, self.render_cfg)
         for stamp in rnd.keyframes:
             if self._stop.is_set():
                 return
             w, h, fx, fy, cx, cy = self.store.get(stamp, "camera").tolist()
-            pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None  # None: all unlabeled
-            labels = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose).labels
-            self._labels_pub.publish(rc.encode(codec.encode_mono8(labels, stamp, FRAME_ID_CAMERA)))
+            # No pose: all unlabeled, published so the round is complete; the trainer skips it (rnd.unposed).
+            pose = self.store.get(stamp, "pose") if self.store.has(stamp, "pose") else None
+            t_render = time.perf_counter()
+            out = renderer.render(CameraIntrinsics(int(w), int(h), fx, fy, cx, cy), pose)
+            self.render_s += time.perf_counter() - t_render
+            self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
+            self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
+            self.rendered += 1
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
                                f"({time.perf_counter() - t0:.1f} s)")
 

@@ -26,9 +26,10 @@ from rclpy.node import Node
 from uda_ros.constants import (STRATEGIES, TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
                                TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_SEMANTIC_GT)
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
+from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.graph.frame_store import FrameStore
-from uda_ros.graph.rounds import Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
+from uda_ros.graph.progress import TrainingProgress, node_settings, read_progress, stage_seconds
+from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo, TrainerConfig, complete_keyframes, run_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes import ros_convert as rc
@@ -86,6 +87,9 @@ class TrainerNode(Node):
         self.sequence = SequenceInfo()
         self._make_syncs()
         self.round: Round | None = None  # the round being collected or trained
+        self._state, self._state_round = "idle", None
+        self._round_summary: dict = {}  # the last finished round's mIoU, for the console
+        self._training: TrainingProgress | None = None
         self._last_label = self._round_started = 0.0
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -93,6 +97,7 @@ class TrainerNode(Node):
 
         self._status_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS, rc.latched_qos())
         self._update_pub = self.create_publisher(rc.ros_type(codec.STRING), update_topic, rc.latched_qos())
+        self._write_progress = rc.report_progress(self, self.run_dir, self._progress_fields)
         self._republish_last_model()
         self._resume_round()
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
@@ -103,7 +108,7 @@ class TrainerNode(Node):
         sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))
         sub(codec.IMAGE, self.gt_topic, self._on_frame_part(self.gt_topic, codec.IMAGE, codec.decode_mono8))
         sub(rc.HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, rc.HEADER, None), rc.stream_qos(100))
-        for name, topic in label_topics.items():
+        for name, topic in {**label_topics, MC_HIT: TOPIC_MULTIVIEW_HIT}.items():
             sub(codec.IMAGE, topic, self._on_label(name, topic), rc.stream_qos(1000))
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
@@ -166,7 +171,9 @@ class TrainerNode(Node):
         return FrameStore(self._round_dir(rnd.index) / "labels")
 
     def _status(self, rnd: Round, state: str, **extra) -> None:
+        self._state, self._state_round = state, rnd.index
         self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
+        self._write_progress()
 
     def _republish_last_model(self) -> None:
         """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
@@ -230,12 +237,14 @@ class TrainerNode(Node):
 
         self._status(rnd, "training", keyframes=complete)
         out = self._round_dir(rnd.index)
+        progress = read_progress(self.run_dir)  # the other nodes' settings and busy seconds (RUN_DIR/status)
         config = {"graph": True, "bag": self.sequence.source, "test_bag": None, "labels_topic": None,
-                  "model": str(self.model_path), "model_name": self.model_name}
+                  "model": str(self.model_path), "model_name": self.model_name, **node_settings(progress)}
         try:
             result = run_round(rnd, self.frames, self._labels(rnd), self.test, self.source_model, self.cfg, out,
                                report_dir=self.run_dir if rnd.final else out, config=config,
-                               log=self.get_logger().info)
+                               stage_timing=stage_seconds(progress), log=self.get_logger().info,
+                               on_training=self._set_training)
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")
@@ -248,10 +257,20 @@ class TrainerNode(Node):
         write_json(out / "done.json", {"round": rnd.index, "deployed": deployed,
                                        "checkpoints": {s: str(p) for s, p in result.checkpoints.items()},
                                        "report": str(result.report_path)})
+        summary = {k: result.report[k] for k in ("pseudo_labels", "adapted") if k in result.report}
+        self._round_summary = {"summary": summary, "train_s": result.report.get("timing_s", {}).get("train")}
         self._update_pub.publish(rc.string(deployed))
         self._status(rnd, "done", checkpoint=deployed, report=str(result.report_path))
-        summary = {k: result.report[k] for k in ("pseudo_labels", "adapted") if k in result.report}
         self.get_logger().info(f"round {rnd.index} done: {deployed} published; {json.dumps(summary)}")
+
+    def _set_training(self, progress: TrainingProgress) -> None:
+        self._training = progress
+
+    def _progress_fields(self) -> dict:
+        fields = {"state": self._state, "round": self._state_round, **self._round_summary}
+        if self._state == "training" and self._training is not None:
+            fields.update(self._training.fields())
+        return fields
 
     def _report(self) -> None:
         with self._lock:

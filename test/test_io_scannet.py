@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import os
 import struct
 import subprocess
 import sys
@@ -13,13 +14,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 import scannet_fixtures as fx
 from uda_ros.cli import main as cli_main
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.io.bag_reader import BagReader
-from uda_ros.io.scannet_convert import FRAME_PERIOD_NS, convert_exported, convert_sens
+from uda_ros.io.scannet_convert import FRAME_PERIOD_NS, PROVENANCE_FILE, convert_exported, convert_sens
 from uda_ros.io.scannet_sens import SensReader
 
 OUT = (320, 240)
@@ -165,6 +167,56 @@ def test_exported_raw_ids_without_label_map_are_unknown(tmp_path, small_scene):
     assert max(f.semantic_gt.max() for f in BagReader(tmp_path / "bag")) <= 40
 
 
+def test_every_keeps_every_nth_frame_and_records_it(tmp_path, scene):
+    sens = fx.write_sens(tmp_path / "scene.sens", scene)
+    tsv = fx.write_label_tsv(tmp_path / "map.tsv")
+    # Only the kept frames need a label image.
+    labels = fx.write_label_zip(tmp_path / "labels.zip", scene.labels, skip=(1, 3, 5))
+    stats = convert_sens(sens, tmp_path / "bag", labels_zip=labels, label_map=tsv, every=2, progress=False)
+    assert (stats.frames, stats.frames_with_pose) == (3, 2)  # frame 2 has no pose
+    frames = list(BagReader(tmp_path / "bag"))
+    assert [f.stamp_ns for f in frames] == [scene.timestamps_us[i] * 1000 for i in (0, 2, 4)]
+    np.testing.assert_array_equal(frames[2].semantic_gt, mapped(nearest(scene.labels[4])))
+    np.testing.assert_allclose(frames[2].depth, nearest(scene.depths[4]) / 1000.0, atol=6e-4)
+    custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
+    assert custom == {"uda_ros.scannet.source": "scene.sens", "uda_ros.scannet.every": "2"}
+    root = fx.write_exported(tmp_path / "exported", scene)
+    assert convert_exported(root, tmp_path / "bag2", every=4, progress=False).frames == 2  # frames 0, 4
+    with pytest.raises(InputError, match="--every must be >= 1"):
+        convert_sens(sens, tmp_path / "bag3", every=0, progress=False)
+
+
+def test_keep_current_reuses_a_bag_only_while_its_sources_and_settings_are_unchanged(tmp_path, small_scene):
+    sens = fx.write_sens(tmp_path / "s.sens", small_scene)
+    tsv = fx.write_label_tsv(tmp_path / "map.tsv")
+    labels = fx.write_label_zip(tmp_path / "labels.zip", small_scene.labels)
+    bag = tmp_path / "bag"
+
+    def convert(**kw):
+        return convert_sens(sens, bag, labels_zip=labels, label_map=tsv, keep_current=True, progress=False, **kw)
+
+    def written():
+        return (bag / PROVENANCE_FILE).stat().st_mtime_ns
+
+    assert not convert().kept
+    first = written()
+    again = convert()
+    assert again.kept and (again.frames, again.frames_with_pose) == (4, 4) and written() == first
+    assert not convert(every=2).kept and len(BagReader(bag)) == 2  # other settings: converted again
+    assert convert(every=2).kept
+    os.utime(labels, ns=(first, first + 10**9))  # a source touched (e.g. downloaded again)
+    assert not convert(every=2).kept
+    assert not convert_sens(sens, bag, labels_zip=labels, label_map=tsv, every=2, progress=False).kept  # no keep_current
+    (bag / PROVENANCE_FILE).write_text("{")
+    assert not convert(every=2).kept
+
+    root = fx.write_exported(tmp_path / "scene", small_scene)
+    assert not convert_exported(root, tmp_path / "ebag", keep_current=True, progress=False).kept
+    assert convert_exported(root, tmp_path / "ebag", keep_current=True, progress=False).kept
+    cv2.imwrite(str(root / "depth" / "1.png"), small_scene.depths[2])  # one file of the folder changed
+    assert not convert_exported(root, tmp_path / "ebag", keep_current=True, progress=False).kept
+
+
 # --- bad input ------------------------------------------------------------------------------------
 
 
@@ -271,6 +323,19 @@ def test_cli_converts(tmp_path, small_scene, only_scannet2bag, capsys):
     assert cli_main.main(["scannet2bag", "--scannet-dir", str(root), "--out", str(tmp_path / "bag"), "--size", "64x48"]) == 0
     assert "4 frames" in capsys.readouterr().out
     assert next(iter(BagReader(tmp_path / "bag"))).rgb.shape == (48, 64, 3)
+
+
+def test_cli_every_and_keep_current(tmp_path, small_scene, only_scannet2bag, capsys):
+    root = fx.write_exported(tmp_path / "scene", small_scene)
+    args = ["scannet2bag", "--scannet-dir", str(root), "--out", str(tmp_path / "bag"), "--every", "2", "--keep-current"]
+    assert cli_main.main(args) == 0
+    out = capsys.readouterr().out
+    assert "2 frames" in out and "every 2" in out and "kept" not in out
+    assert cli_main.main(args) == 0
+    assert "kept" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        cli_main.main([*args[:-3], "--every", "0"])
+    assert exc.value.code == 2 and "positive integer" in capsys.readouterr().err
 
 
 def test_cli_bad_input_exit_2_one_line(tmp_path, small_scene, only_scannet2bag, capsys):

@@ -1,8 +1,9 @@
 """`uda-ros scannet2bag`: convert a ScanNet scene into a sensor bag (shared/CONTRACT.md section 3).
 
     uda-ros scannet2bag --sens X.sens --labels X_2d-label-filt.zip --label-map scannetv2-labels.combined.tsv
-                        --out BAGDIR [--size 320x240]
+                        --out BAGDIR [--size 320x240] [--every N] [--keep-current]
     uda-ros scannet2bag --scannet-dir EXPORTED_SCENE_DIR [--label-map TSV] --out BAGDIR [--size 320x240]
+                        [--every N] [--keep-current]
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from uda_ros.cli.sim import _positive_int  # here: sim imports parse_size from this module
+
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--sens", metavar="X.sens", help="ScanNet .sens recording (version 4)")
     source.add_argument(
@@ -45,6 +48,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--size", type=parse_size, default=(320, 240), metavar="WxH", help="output image size (default 320x240)"
     )
+    parser.add_argument(
+        "--every", type=_positive_int, default=1, metavar="N",
+        help="keep every N-th frame (ScanNet records at 30 Hz; default 1: all), recorded in the bag's metadata",
+    )
+    parser.add_argument(
+        "--keep-current", action="store_true",
+        help="keep a bag already converted from the same, unchanged source files with the same --size and "
+        "--every (its scannet2bag.json); convert otherwise",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,11 +64,15 @@ def run(args: argparse.Namespace) -> int:
 
     if args.sens is not None:
         stats = convert_sens(
-            args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size
+            args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size,
+            every=args.every, keep_current=args.keep_current,
         )
     else:
         if args.labels is not None:
             raise InputError("--labels is for --sens; an exported scene keeps its labels in label-filt/")
-        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, size=args.size)
-    print(f"{args.out}: {stats.frames} frames ({stats.frames_with_pose} with a pose), {args.size[0]}x{args.size[1]}")
+        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, size=args.size,
+                                 every=args.every, keep_current=args.keep_current)
+    kept = ", kept: converted before from the same sources" if stats.kept else ""
+    print(f"{args.out}: {stats.frames} frames ({stats.frames_with_pose} with a pose), {args.size[0]}x{args.size[1]}, "
+          f"every {args.every}{kept}")
     return 0

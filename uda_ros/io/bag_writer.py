@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Mapping
 from types import TracebackType
 
 import numpy as np
@@ -24,7 +25,8 @@ class BagWriter:
 
     The directory appears at `path` only when the block exits without an exception. Every message
     of a frame carries the frame's stamp in header.stamp and as its bag log time. Frames must be
-    written in non-decreasing stamp order.
+    written in non-decreasing stamp order. custom_data goes into metadata.yaml (rosbag2's
+    key/value strings, e.g. where the frames came from).
     """
 
     def __init__(
@@ -34,6 +36,7 @@ class BagWriter:
         *,
         color_format: str = "rgb8",
         depth_encoding: str = "16UC1",
+        custom_data: Mapping[str, str] | None = None,
     ) -> None:
         if color_format not in codec.COLOR_FORMATS:
             raise ValueError(f"color_format must be one of {codec.COLOR_FORMATS}, got {color_format!r}")
@@ -43,6 +46,7 @@ class BagWriter:
         self.topics = topics
         self.color_format = color_format
         self.depth_encoding = depth_encoding
+        self.custom_data = dict(custom_data or {})
         self._stack: contextlib.ExitStack | None = None
         self._writer: Writer | None = None
         self._connections: dict[str, Connection] = {}
@@ -55,6 +59,8 @@ class BagWriter:
         try:
             writer = Writer(tmp, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
             writer.open()
+            for key, value in self.custom_data.items():
+                writer.set_custom_data(key, value)
         except BaseException:
             stack.close()
             raise

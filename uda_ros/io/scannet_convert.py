@@ -5,20 +5,26 @@ scene folder exported by ScanNet's reader.py (color/, depth/, pose/, intrinsic/,
 Output images are resized to one size (default 320x240): colour with area averaging, depth and
 labels with nearest neighbour (no invented depths or classes); the camera_info is ScanNet's depth
 intrinsics scaled to that size, because ScanNet's colour is resized onto the depth camera.
-Frames whose pose is -inf/NaN (tracking lost) are kept without a pose message.
+Frames whose pose is -inf/NaN (tracking lost) are kept without a pose message. `every` keeps every
+N-th frame (ScanNet records at 30 Hz) and is recorded in the bag's metadata (custom_data).
+
+Every bag directory gets a PROVENANCE_FILE: the size and mtime of each source file, `every` and the
+size, so `keep_current` reuses a bag converted from unchanged sources with the same settings.
 """
 
 from __future__ import annotations
 
 import collections
 import csv
+import hashlib
+import json
 import logging
 import os
 import zipfile
 import zlib
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
@@ -28,6 +34,7 @@ from tqdm import tqdm
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
+from uda_ros.io.atomic import atomic_path
 from uda_ros.io.bag_writer import BagWriter
 from uda_ros.io.image_codec import decode_compressed
 from uda_ros.io.scannet_sens import SensFrame, SensReader
@@ -38,6 +45,8 @@ DEFAULT_SIZE = (320, 240)
 FRAME_PERIOD_NS = 33_333_333  # 30 Hz, ScanNet's capture rate, for scenes without usable timestamps
 EXPORTED_DEPTH_SHIFT = 1000.0  # reader.py writes the raw .sens depth, millimetres for ScanNet
 _IDS = 65536  # every uint16 raw id gets a table entry
+PROVENANCE_FILE = "scannet2bag.json"  # beside metadata.yaml in every converted bag directory
+CONVERTER_VERSION = 1  # raise when the same sources would convert to different bags
 
 
 @dataclass(frozen=True)
@@ -46,6 +55,7 @@ class ConversionStats:
     frames_with_pose: int
     unknown_label_pixels: int  # output pixels whose raw id is not in the label map (written as 0)
     unknown_label_ids: tuple[int, ...]
+    kept: bool = False  # keep_current found the bag already converted from these sources
 
 
 # --- labels ---------------------------------------------------------------------------------------
@@ -149,7 +159,7 @@ def _valid_pose(pose: np.ndarray) -> np.ndarray | None:
 class _LabelZip:
     """<scene>_2d-label-filt.zip: one 16-bit png of raw ScanNet ids per frame, label-filt/<index>.png."""
 
-    def __init__(self, path: str | os.PathLike, num_frames: int) -> None:
+    def __init__(self, path: str | os.PathLike, num_frames: int, every: int = 1) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(f"{self.path}: no such label zip")
@@ -162,10 +172,11 @@ class _LabelZip:
             stem, ext = os.path.splitext(os.path.basename(name))
             if ext.lower() == ".png" and stem.isdigit():
                 self.members[int(stem)] = name
-        missing = [i for i in range(num_frames) if i not in self.members]
+        wanted = range(0, num_frames, every)
+        missing = [i for i in wanted if i not in self.members]
         if missing:
             raise InputError(
-                f"{self.path}: no label image for {len(missing)} of {num_frames} frames "
+                f"{self.path}: no label image for {len(missing)} of {len(wanted)} frames "
                 f"(first: label-filt/{missing[0]}.png)"
             )
 
@@ -185,7 +196,7 @@ def _decode_label_png(data: bytes, where: str) -> np.ndarray:
     return labels.astype(np.uint16, copy=False)
 
 
-def _sens_frames(sens: SensReader, labels: _LabelZip | None, reduce: int) -> Iterator[_RawFrame]:
+def _sens_frames(sens: SensReader, labels: _LabelZip | None, reduce: int, every: int) -> Iterator[_RawFrame]:
     stamps_us = sens.timestamps_color_us.astype(np.int64)
     use_stamps = len(stamps_us) > 0 and stamps_us[0] > 0 and bool(np.all(np.diff(stamps_us) > 0))
 
@@ -202,7 +213,7 @@ def _sens_frames(sens: SensReader, labels: _LabelZip | None, reduce: int) -> Ite
         )
 
     # Files are read here, in order, on one thread; only the decoding runs on the workers.
-    items = ((frame, labels.read(frame.index) if labels is not None else None) for frame in sens)
+    items = ((frame, labels.read(frame.index) if labels is not None else None) for frame in sens.frames(every))
     return _prefetch(decode, items)
 
 
@@ -286,6 +297,45 @@ def _read_matrix(path: Path) -> np.ndarray:
 # --- conversion -----------------------------------------------------------------------------------
 
 
+def _fingerprint(path: Path) -> dict:
+    """Name, size and mtime of a source file; for a folder, a digest of those of every file in it."""
+    if path.is_file():
+        st = path.stat()
+        return {"name": path.name, "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    digest = hashlib.sha256()
+    for f in sorted(p for p in path.rglob("*") if p.is_file()):
+        st = f.stat()
+        digest.update(f"{f.relative_to(path)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return {"name": path.name, "files": digest.hexdigest()}
+
+
+def _provenance(sources: dict[str, str | os.PathLike | None], every: int, size: tuple[int, int]) -> dict:
+    return {
+        "converter": CONVERTER_VERSION,
+        "every": every,
+        "size": list(size),
+        "sources": {role: _fingerprint(Path(p)) for role, p in sources.items() if p is not None},
+    }
+
+
+def _current(out: Path, provenance: dict) -> ConversionStats | None:
+    """The stats of the bag at `out` when it was converted with exactly this provenance, else None."""
+    try:
+        stored = json.loads((out / PROVENANCE_FILE).read_text())
+        if stored["provenance"] != provenance or not (out / "metadata.yaml").is_file():
+            return None
+        stats = stored["stats"]
+        return ConversionStats(stats["frames"], stats["frames_with_pose"], stats["unknown_label_pixels"],
+                               tuple(stats["unknown_label_ids"]), kept=True)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _check_every(every: int) -> None:
+    if every < 1:
+        raise InputError(f"--every must be >= 1, got {every}")
+
+
 def _write(
     frames: Iterator[_RawFrame],
     total: int,
@@ -295,28 +345,36 @@ def _write(
     out: Path,
     size: tuple[int, int],
     progress: bool,
+    provenance: dict,
+    source: Path,
 ) -> ConversionStats:
+    """The bag and its PROVENANCE_FILE, which appear at `out` together, or not at all."""
     w, h = size
     with_pose = 0
-    with BagWriter(out) as writer:
-        for raw in tqdm(frames, total=total, unit="frame", desc="scannet2bag", disable=None if progress else True):
-            rgb = raw.rgb if raw.rgb.shape[:2] == (h, w) else cv2.resize(raw.rgb, size, interpolation=cv2.INTER_AREA)
-            # INTER_NEAREST_EXACT samples the source pixel under each output pixel centre, the same
-            # pixel-centre convention CameraIntrinsics.scaled uses; INTER_NEAREST is shifted by half a pixel.
-            depth = cv2.resize(raw.depth, size, interpolation=cv2.INTER_NEAREST_EXACT).astype(np.float32)
-            depth *= np.float32(1.0 / depth_shift)
-            semantic = None
-            if raw.labels is not None and mapper is not None:
-                semantic = mapper(cv2.resize(raw.labels, size, interpolation=cv2.INTER_NEAREST_EXACT))
-            writer.write_frame(Frame(raw.stamp_ns, rgb, depth, intrinsics, raw.pose, semantic))
-            with_pose += raw.pose is not None
-        frames_written = writer.frames_written
-    return ConversionStats(
-        frames_written,
-        with_pose,
-        mapper.unknown_pixels if mapper else 0,
-        tuple(sorted(mapper.unknown_ids)) if mapper else (),
-    )
+    custom_data = {"uda_ros.scannet.source": source.name, "uda_ros.scannet.every": str(provenance["every"])}
+    with atomic_path(out) as tmp:
+        with BagWriter(tmp, custom_data=custom_data) as writer:
+            for raw in tqdm(frames, total=total, unit="frame", desc="scannet2bag", disable=None if progress else True):
+                rgb = raw.rgb if raw.rgb.shape[:2] == (h, w) else cv2.resize(raw.rgb, size, interpolation=cv2.INTER_AREA)
+                # INTER_NEAREST_EXACT samples the source pixel under each output pixel centre, the same
+                # pixel-centre convention CameraIntrinsics.scaled uses; INTER_NEAREST is shifted by half a pixel.
+                depth = cv2.resize(raw.depth, size, interpolation=cv2.INTER_NEAREST_EXACT).astype(np.float32)
+                depth *= np.float32(1.0 / depth_shift)
+                semantic = None
+                if raw.labels is not None and mapper is not None:
+                    semantic = mapper(cv2.resize(raw.labels, size, interpolation=cv2.INTER_NEAREST_EXACT))
+                writer.write_frame(Frame(raw.stamp_ns, rgb, depth, intrinsics, raw.pose, semantic))
+                with_pose += raw.pose is not None
+            frames_written = writer.frames_written
+        stats = ConversionStats(
+            frames_written,
+            with_pose,
+            mapper.unknown_pixels if mapper else 0,
+            tuple(sorted(mapper.unknown_ids)) if mapper else (),
+        )
+        record = {"provenance": provenance, "stats": asdict(stats) | {"unknown_label_ids": list(stats.unknown_label_ids)}}
+        (tmp / PROVENANCE_FILE).write_text(json.dumps(record, indent=1) + "\n")
+    return stats
 
 
 def convert_sens(
@@ -326,28 +384,37 @@ def convert_sens(
     labels_zip: str | os.PathLike | None = None,
     label_map: str | os.PathLike | None = None,
     size: tuple[int, int] = DEFAULT_SIZE,
+    every: int = 1,
+    keep_current: bool = False,
     progress: bool = True,
 ) -> ConversionStats:
     """.sens (+ optional 2D label zip and its label-map tsv) -> rosbag2 directory `out`, atomically.
 
-    Stamps are the .sens colour timestamps (microseconds) when all are non-zero and increasing,
-    else frame_index x 1/30 s. progress shows a tqdm bar when stderr is a terminal.
+    Frames 0, every, 2 every, ... are converted. Stamps are the .sens colour timestamps
+    (microseconds) when all are non-zero and increasing, else frame_index x 1/30 s. keep_current
+    leaves a bag converted from unchanged sources with the same settings as it is (stats.kept).
+    progress shows a tqdm bar when stderr is a terminal.
     """
     if (labels_zip is None) != (label_map is None):
         raise InputError(
             "--labels and --label-map go together: the zip holds raw ScanNet ids that the tsv maps to NYU40"
         )
+    _check_every(every)
     sens = SensReader(sens_path)
     hdr = sens.header
     if hdr.num_frames == 0:
         raise InputError(f"{sens.path}: the .sens file has no frames")
+    provenance = _provenance({"sens": sens_path, "labels": labels_zip, "label_map": label_map}, every, size)
+    if keep_current and (kept := _current(Path(out), provenance)):
+        return kept
     mapper = LabelMapper.from_tsv(label_map) if label_map is not None else None
-    labels = _LabelZip(labels_zip, hdr.num_frames) if labels_zip is not None else None
+    labels = _LabelZip(labels_zip, hdr.num_frames, every) if labels_zip is not None else None
     where = f"{sens.path}: intrinsic_depth"
     intrinsics = _intrinsics(hdr.intrinsic_depth, hdr.depth_width, hdr.depth_height, size, where)
     reduce = _jpeg_reduction((hdr.color_width, hdr.color_height), size)
-    frames = _sens_frames(sens, labels, reduce)
-    stats = _write(frames, hdr.num_frames, intrinsics, hdr.depth_shift, mapper, Path(out), size, progress)
+    frames = _sens_frames(sens, labels, reduce, every)
+    total = len(range(0, hdr.num_frames, every))
+    stats = _write(frames, total, intrinsics, hdr.depth_shift, mapper, Path(out), size, progress, provenance, sens.path)
     if mapper:
         mapper.report(labels.path)
     return stats
@@ -359,20 +426,27 @@ def convert_exported(
     *,
     label_map: str | os.PathLike | None = None,
     size: tuple[int, int] = DEFAULT_SIZE,
+    every: int = 1,
+    keep_current: bool = False,
     progress: bool = True,
 ) -> ConversionStats:
     """Exported ScanNet scene folder -> rosbag2 directory `out`, atomically.
 
     label-filt/ (optional) holds NYU40 ids unless a label-map tsv is given, in which case it holds raw
-    ScanNet ids mapped through the tsv. Stamps are frame_index x 1/30 s (the export keeps none).
+    ScanNet ids mapped through the tsv. Every `every`-th exported frame (in index order) is converted.
+    Stamps are frame_index x 1/30 s (the export keeps none). keep_current as for convert_sens.
     """
+    _check_every(every)
     root = Path(scene_dir)
     if not root.is_dir():
         raise InputError(f"{root}: no such scene directory")
     for sub in ("color", "depth", "pose"):
         if not (root / sub).is_dir():
             raise InputError(f"{root}: no {sub}/ folder (expected an exported ScanNet scene)")
-    indices = sorted(int(p.stem) for p in (root / "color").glob("*.jpg") if p.stem.isdigit())
+    provenance = _provenance({"scene": root, "label_map": label_map}, every, size)
+    if keep_current and (kept := _current(Path(out), provenance)):
+        return kept
+    indices = sorted(int(p.stem) for p in (root / "color").glob("*.jpg") if p.stem.isdigit())[::every]
     if not indices:
         raise InputError(f"{root / 'color'}: no <index>.jpg colour images")
     has_labels = (root / "label-filt").is_dir()
@@ -393,7 +467,8 @@ def convert_exported(
     reduce = _jpeg_reduction(color_size, size)
     mapper = (LabelMapper.from_tsv(label_map) if label_map is not None else LabelMapper.nyu40()) if has_labels else None
     frames = _exported_frames(root, indices, has_labels, color_size, depth0.shape, reduce)
-    stats = _write(frames, len(indices), intrinsics, EXPORTED_DEPTH_SHIFT, mapper, Path(out), size, progress)
+    stats = _write(frames, len(indices), intrinsics, EXPORTED_DEPTH_SHIFT, mapper, Path(out), size, progress,
+                   provenance, root)
     if mapper:
         mapper.report(root / "label-filt")
     return stats

@@ -128,9 +128,13 @@ class SensReader:
         return self.header.num_frames
 
     def __iter__(self) -> Iterator[SensFrame]:
+        return self.frames()
+
+    def frames(self, step: int = 1) -> Iterator[SensFrame]:
+        """Frames 0, step, 2 step, ...; the skipped frames' image data is seeked over, not read."""
         with self.path.open("rb") as f:
-            f.seek(int(self._offsets[0]) if len(self._offsets) else 0)
-            for i in range(self.header.num_frames):
+            for i in range(0, self.header.num_frames, step):
+                f.seek(int(self._offsets[i]))
                 values = _FRAME.unpack(self._read(f, _FRAME.size, f"frame {i}"))
                 color_size, depth_size = values[-2:]
                 yield SensFrame(

@@ -1,4 +1,4 @@
-"""Write small ScanNet-format inputs (.sens v4, 2D label zip, label-map tsv, exported scene folder).
+"""Write small ScanNet-format inputs (.sens v4, 2D label zip, label-map tsv, exported scene folder, a download).
 
 Follows ScanNet's SensorData.py byte layout (see uda_ros/io/scannet_sens.py) so tests and the
 benchmark exercise the converter on the real formats without the (licensed) dataset.
@@ -167,4 +167,17 @@ def write_exported(root: Path, scene: Scene, *, labels_as_nyu40: dict[int, int] 
         cv2.imwrite(str(root / "depth" / f"{i}.png"), depth)
         np.savetxt(root / "pose" / f"{i}.txt", pose, fmt="%f")
         cv2.imwrite(str(root / "label-filt" / f"{i}.png"), lut[lab] if lut is not None else lab)
+    return root
+
+
+def write_download(root: Path, sequences: dict[str, Scene]) -> Path:
+    """A ScanNet download as its users have it: root/scans/<id>/<id>.sens and <id>_2d-label-filt.zip
+    for each sequence id (e.g. scene0000_00), and root/scannetv2-labels.combined.tsv."""
+    (root / "scans").mkdir(parents=True, exist_ok=True)
+    for scan_id, scene in sequences.items():
+        d = root / "scans" / scan_id
+        d.mkdir()
+        write_sens(d / f"{scan_id}.sens", scene)
+        write_label_zip(d / f"{scan_id}_2d-label-filt.zip", scene.labels)
+    write_label_tsv(root / "scannetv2-labels.combined.tsv")
     return root

@@ -15,7 +15,7 @@ from uda_ros.errors import InputError
 from uda_ros.eval.metrics import ConfusionMatrix
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.mapping.config import MapConfig, RenderConfig
-from uda_ros.mapping.label_renderer import LabelRenderer, trilinear_vote
+from uda_ros.mapping.label_renderer import LabelRenderer, range_map_down_factor, trilinear_vote
 from uda_ros.mapping.reference_renderer import ReferenceRenderer
 from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
 
@@ -454,3 +454,15 @@ def test_fill_nearest_raises_oracle_render_miou_over_holes(partial_map, frames):
     views = frames[8:24:4]
     plain = render_miou(LabelRenderer(partial_map, RenderConfig(fill="none")), views)
     assert render_miou(LabelRenderer(partial_map), views) > plain
+
+
+@pytest.mark.timeout(60)
+def test_range_map_cells_tile_the_image_so_small_images_render(oracle_map, frames):
+    assert [range_map_down_factor(*wh) for wh in ((320, 240), (640, 480), (80, 60), (112, 84), (81, 61))] == [8, 8, 4, 4, 1]
+    # With factor 8 the rows past the last whole range-map cell were marched through uninitialised memory:
+    # this render hung in Open3D's ray_cast (pytest-timeout turns a hang into a failure).
+    k = frames[0].intrinsics
+    s = 112 / k.width
+    small = CameraIntrinsics(112, 84, k.fx * s, k.fy * s, k.cx * s, k.cy * s)
+    out = LabelRenderer(oracle_map).render(small, frames[0].pose)
+    assert out.hit.mean() > 0.5

@@ -99,10 +99,20 @@ def vote_neighbour_major(lab: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return out
 
 
+def range_map_down_factor(width: int, height: int) -> int:
+    """The coarsest of LabelRenderer.RANGE_MAP_DOWN_FACTORS that divides both image sides.
+
+    Open3D 0.20's ray cast leaves the pixel rows (columns) past the last whole range-map cell
+    without a depth range and marches them through uninitialised memory: at 80x60 with factor 8
+    (60 / 8 = 7.5 cells) renders hung in ray_cast, or not, from run to run.
+    """
+    return next(d for d in LabelRenderer.RANGE_MAP_DOWN_FACTORS if width % d == 0 and height % d == 0)
+
+
 class LabelRenderer:
     """Renders Y^MC (labels + depth) from a SemanticTSDF at any pose; reads the map live (no copy)."""
 
-    RANGE_MAP_DOWN_FACTOR = 8  # Open3D's coarse depth-range map; 8 measured fastest at 320x240
+    RANGE_MAP_DOWN_FACTORS = (8, 4, 2, 1)  # Open3D's coarse depth-range map; 8 measured fastest at 320x240
     _FRAGMENT_SIZE = 16  # Open3D EstimateRange cuts a block's rectangle on the range map into 16x16 tiles
 
     def __init__(self, tsdf: SemanticTSDF, cfg: RenderConfig = RenderConfig()) -> None:
@@ -134,7 +144,7 @@ class LabelRenderer:
         blocks = self._frustum_blocks(intrinsics, extrinsic)
         if len(blocks) == 0:
             return RenderResult.empty(intrinsics)
-        down, frag = self.RANGE_MAP_DOWN_FACTOR, self._FRAGMENT_SIZE
+        down, frag = range_map_down_factor(intrinsics.width, intrinsics.height), self._FRAGMENT_SIZE
         # Upper bound of Open3D's range-map fragments: every block covering the whole range map.
         per_block = -(-(intrinsics.width // down) // frag) * -(-(intrinsics.height // down) // frag)
         self.tsdf.ensure_range_fragments(len(blocks) * per_block + 1)

@@ -253,6 +253,19 @@ def test_table_rewrites_its_own_files_and_leaves_others(tmp_path):
     assert main(["table", str(run), "--out", str(_user_dir(tmp_path / "u")), "--force"]) == 0
 
 
+def test_a_directory_of_runs_before_its_first_table_is_a_table_directory(tmp_path):
+    from uda_ros.eval.table import SCENE_GRIDS, SECTIONS, TABLE_FILES
+
+    assert set(TABLE_FILES) == {"table.md", *(f"{s}.png" for s in SECTIONS), *(f"scenes_{g}.png" for g in SCENE_GRIDS)}
+    out = tmp_path / "same_5cm"  # scripts/scannet_tables.sh: OUT/<name>/<scene>_00 runs, then the table in OUT/<name>
+    runs = [_tiny_run(out.mkdir(exist_ok=True) or out, f"scene000{i}_00") for i in range(2)]
+    assert main(["table", *map(str, runs), "--out", str(out)]) == 0
+    assert (out / "table.md").is_file() and all((r / "report.json").is_file() for r in runs)
+    (out / "notes.txt").write_text("mine")
+    (out / "table.md").unlink()
+    assert not outputs.owned(out, outputs.TABLE_DIR)
+
+
 # --- the primitives --------------------------------------------------------------------------------
 
 

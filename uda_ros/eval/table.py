@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from uda_ros.errors import InputError
+from uda_ros.io.outputs import TABLE_FILES as outputs_table_files
 
 SECTIONS = {"pseudo_labels": ("pt", "mc", "ir_g", "ir_i"), "adapted": ("pt", "mc", "ir_g", "ir_i", "ir_gi")}
 TITLES = {"pseudo_labels": "Pseudo-label quality (mIoU %, adapt frames)",
@@ -285,8 +286,9 @@ def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
     return label_grid([row for _, row in picked], path, title=SCENE_GRIDS[group], row_titles=[n for n, _ in picked])
 
 
-#: Every file `write_table` may write into its directory; those a new table does not write are removed.
-TABLE_FILES = ("table.md", *(f"{s}.png" for s in SECTIONS), *(f"scenes_{g}.png" for g in SCENE_GRIDS))
+#: Every file `write_table` may write into its directory (outputs.TABLE_FILES: "table.md", "<section>.png",
+#: "scenes_<group>.png"); those a new table does not write are removed.
+TABLE_FILES = outputs_table_files
 
 
 def check_table_out(out: Path, run_dirs: list[Path], *, force: bool = False) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+from collections.abc import Mapping
 from types import TracebackType
 
 import numpy as np
@@ -65,7 +66,8 @@ class BagWriter:
     project's mark (uda_ros.io.outputs.BAG_MARKER); what is at `path` already is replaced only when it
     is a bag this project wrote (or an empty directory), or with force=True. Every message
     of a frame carries the frame's stamp in header.stamp and as its bag log time. Frames must be
-    written in non-decreasing stamp order.
+    written in non-decreasing stamp order. custom_data goes into metadata.yaml (rosbag2's
+    key/value strings, e.g. where the frames came from).
     """
 
     def __init__(
@@ -75,6 +77,7 @@ class BagWriter:
         *,
         color_format: str = "rgb8",
         depth_encoding: str = "16UC1",
+        custom_data: Mapping[str, str] | None = None,
         force: bool = False,
     ) -> None:
         if color_format not in codec.COLOR_FORMATS:
@@ -85,6 +88,7 @@ class BagWriter:
         self.topics = topics
         self.color_format = color_format
         self.depth_encoding = depth_encoding
+        self.custom_data = dict(custom_data or {})
         self.force = force
         self._tmp = None
         self._stack: contextlib.ExitStack | None = None
@@ -99,6 +103,8 @@ class BagWriter:
         try:
             writer = Rosbag2Writer(tmp)
             writer.open()
+            for key, value in self.custom_data.items():
+                writer.set_custom_data(key, value)
         except BaseException:
             stack.close()
             raise

@@ -5,11 +5,11 @@ later run recognises it:
 
 | kind        | written by                                  | recognised by                                                  |
 |-------------|---------------------------------------------|----------------------------------------------------------------|
-| bag         | `sim`, `scannet2bag`, bag_recorder_node     | a directory holding `.uda_ros_bag` (BagWriter writes it), or a `sim.json` with "sim_version" (sim bags written before the mark) |
+| bag         | `sim`, `scannet2bag`, bag_recorder_node     | a directory holding `.uda_ros_bag` (BagWriter writes it), or a `sim.json` with "sim_version" or a `scannet2bag.json` with "provenance" (bags written before the mark) |
 | sequences   | `sim --sequences N` (N > 1)                 | a directory holding `.uda_ros_sequences`, or holding only seq<k> bags |
 | run         | `adapt`, scripts/run_graph.sh               | a directory holding `report.json` or `.uda_ros_run` (written first, so a run that failed midway is recognised too) |
 | checkpoint  | `pretrain` (save_checkpoint)                | a file that torch.load(weights_only=True) reads as a dict with this project's "format" and a "state_dict" |
-| table       | `table`                                     | a directory holding `table.md` (written before the plots)     |
+| table       | `table`                                     | a directory holding `table.md` (written before the plots), or only table files and run directories |
 
 An absent path may always be written, and so may an empty directory where the output is a directory.
 Anything else is refused before any work, with one line (InputError: exit 2), unless --force is
@@ -33,6 +33,7 @@ BAG_MARKER = ".uda_ros_bag"
 SEQUENCES_MARKER = ".uda_ros_sequences"
 RUN_MARKER = ".uda_ros_run"
 SIM_PROVENANCE = "sim.json"  # uda_ros.sim.generate.PROVENANCE_FILE (not imported: that module imports numpy)
+SCANNET_PROVENANCE = "scannet2bag.json"  # uda_ros.io.scannet_convert.PROVENANCE_FILE
 REPORT = "report.json"
 TABLE = "table.md"
 _SEQ = re.compile(r"seq\d+")
@@ -57,10 +58,13 @@ def is_bag(path: Path) -> bool:
         return False
     if (path / BAG_MARKER).is_file():
         return True
-    try:
-        return "sim_version" in json.loads((path / SIM_PROVENANCE).read_text())
-    except (OSError, ValueError, TypeError):
-        return False
+    for name, key in ((SIM_PROVENANCE, "sim_version"), (SCANNET_PROVENANCE, "provenance")):
+        try:
+            if key in json.loads((path / name).read_text()):
+                return True
+        except (OSError, ValueError, TypeError):
+            pass
+    return False
 
 
 def is_sequences(path: Path) -> bool:
@@ -93,9 +97,24 @@ def is_checkpoint(path: Path) -> bool:
     return isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT and isinstance(obj.get("state_dict"), dict)
 
 
+#: What `uda-ros table` writes into its directory (uda_ros.eval.table.TABLE_FILES).
+TABLE_FILES = (TABLE, "pseudo_labels.png", "adapted.png", "scenes_pseudo_labels.png", "scenes_adapted.png")
+
+
 def is_table(path: Path) -> bool:
+    """A directory holding table.md, or holding only table files and run directories of this project
+    (scripts/scannet_tables.sh keeps the runs of a table inside its directory, also before its first table)."""
     path = Path(path)
-    return path.is_dir() and (path / TABLE).is_file()
+    if not path.is_dir():
+        return False
+    if (path / TABLE).is_file():
+        return True
+    found = entries(path)
+
+    def ours(p: Path) -> bool:
+        return p.name in TABLE_FILES or is_run(p) or (p.is_dir() and bool(entries(p)) and all(is_run(q) for q in entries(p)))
+
+    return bool(found) and all(ours(p) for p in found)
 
 
 @dataclass(frozen=True)
@@ -111,7 +130,7 @@ SEQUENCES = Kind("a directory of sim sequences", True, f"it has no {SEQUENCES_MA
                  is_sequences)
 RUN = Kind("a run directory", True, f"it has no {REPORT} or {RUN_MARKER}", is_run)
 CHECKPOINT = Kind("a checkpoint", False, "it is not a checkpoint that `uda-ros pretrain` writes", is_checkpoint)
-TABLE_DIR = Kind("a table directory", True, f"it has no {TABLE}", is_table)
+TABLE_DIR = Kind("a table directory", True, f"it has no {TABLE} and holds more than run directories", is_table)
 
 
 def _empty_dir(path: Path) -> bool:

@@ -5,7 +5,7 @@
 
 segmentation_node:
   ros__parameters:
-    model: ""                      # source checkpoint; "" = the committed default model
+    model: ""                      # source checkpoint; "" = the committed default model (or the paper's, docs/ADAPTATION.md)
     device: cpu
     color_transport: raw           # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
     color_topic: /camera/color/image_raw
@@ -87,6 +87,7 @@ trainer_node:
     seed: 0
     device: cpu
     figure_rows: 4
+    loss: ce                       # fine-tuning loss: ce, or softmax_ce (the paper's code)
     color_transport: raw
     color_topic: /camera/color/image_raw
     color_compressed_topic: /camera/color/image_raw/compressed

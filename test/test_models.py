@@ -78,8 +78,10 @@ def test_checkpoint_round_trip(tmp_path, half):
     assert raw["state_dict"]["classifier.4.weight"].dtype == (torch.float16 if half else torch.float32)
     assert raw["state_dict"]["classifier.2.running_var"].dtype == torch.float32  # buffers stay float32
     loaded, meta = load_checkpoint(path)
-    assert meta == {"note": "x", "miou": 12.5}
+    # The class layout and input normalisation are stored with the caller's meta.
+    assert meta == {"note": "x", "miou": 12.5, "num_classes": NUM_CLASSES, "input_norm": "imagenet"}
     assert loaded.model_name == LITE and not loaded.training
+    assert loaded.num_classes == NUM_CLASSES and loaded.input_norm == "imagenet"
     assert all(p.dtype == torch.float32 for p in loaded.parameters())
     assert _same_weights(model, loaded, atol=1e-2 if half else 0.0)
     x = torch.randn(1, 3, 48, 64)

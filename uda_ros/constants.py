@@ -17,6 +17,10 @@ NYU40_NAMES: tuple[str, ...] = (
 NUM_CLASSES = 41  # network outputs: ids 0..40; id 0 is never a training target
 IGNORE_ID = 0
 
+#: Fine-tuning losses (train/trainer.py): "ce" cross-entropy of the logits, "softmax_ce" the paper's
+#: code's cross-entropy applied to the softmax probabilities.
+LOSSES: tuple[str, ...] = ("ce", "softmax_ce")
+
 #: ScanNet's NYU40 colour palette (util.py create_color_palette), index = NYU40 id.
 NYU40_PALETTE = np.array(
     [

@@ -6,13 +6,15 @@ import argparse
 import json
 from pathlib import Path
 
-from uda_ros.constants import STRATEGIES
+from uda_ros.constants import LOSSES, STRATEGIES
 from uda_ros.errors import InputError
 
 HELP = "adapt the model to a bag (PT, MC, IR_G, IR_I, IR_GI) and write RUNDIR/report.json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from uda_ros.models.registry import INPUT_NORMS, SAVE_FORMATS
+
     p.add_argument("bag", type=Path, help="contract bag (rosbag2 directory or .mcap) to adapt on")
     p.add_argument("--test-bag", type=Path, help="second sequence to test on (default: last 20%% of BAG)")
     p.add_argument("--voxel-size", type=float, default=0.05, help="TSDF voxel size in metres (default 0.05)")
@@ -21,7 +23,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="promptable instance segmenter for refinement (default geometric: no weights)")
     p.add_argument("--sam-checkpoint", type=Path, help="Ultralytics SAM/SAM2/MobileSAM checkpoint for --segmenter sam")
     p.add_argument("--labels-topic", help="take Y* from this mono8 topic of the bag instead of the network")
-    p.add_argument("--model", type=Path, help="source checkpoint (default: the committed default model)")
+    p.add_argument("--model", type=Path, help="source checkpoint (default: the committed default model); the paper's "
+                   "DeepLabV3-ResNet101 Lightning checkpoint is recognised (docs/ADAPTATION.md)")
+    p.add_argument("--input-norm", choices=INPUT_NORMS,
+                   help="input normalisation of a --model that does not store it: imagenet (mean/std) or unit "
+                        "(RGB in [0, 1]; the paper's checkpoint). Default: stored, else unit for the paper's "
+                        "checkpoint format, else imagenet")
+    p.add_argument("--loss", choices=LOSSES, default="ce",
+                   help="fine-tuning loss: ce (cross-entropy of the logits, default) or softmax_ce (cross-entropy "
+                        "of the softmax probabilities, as the paper's code)")
+    p.add_argument("--save-models", action="store_true",
+                   help="write every fine-tuned model to RUNDIR/models/<strategy>.pt")
+    p.add_argument("--save-format", choices=SAVE_FORMATS,
+                   help="format of the saved models (implies --save-models): uda_ros (default) or reference "
+                        "(the paper's Lightning layout; needs a 40-class deeplabv3_resnet101 on unit input)")
     p.add_argument("--epochs", type=int, default=10, help="fine-tuning epochs (IR_GI runs half, default 10)")
     p.add_argument("--batchnorm", choices=("frozen", "train"), default="frozen",
                    help="BatchNorm statistics while fine-tuning: frozen (default; batch 4 of one room's frames is "
@@ -50,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, labels_topic=args.labels_topic,
         model=args.model, epochs=args.epochs, device=args.device, seed=args.seed,
         freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers,
+        input_norm=args.input_norm, loss=args.loss, save_models=args.save_models or args.save_format is not None,
+        save_format=args.save_format or "uda_ros",
     )
     report = run_adapt(cfg)
     summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}

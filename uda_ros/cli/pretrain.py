@@ -46,7 +46,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from uda_ros.models.registry import DEFAULT_MODEL, MODEL_NAMES
+    from uda_ros.constants import LOSSES
+    from uda_ros.models.registry import DEFAULT_MODEL, INPUT_NORMS, MODEL_NAMES, REFERENCE_MODEL, SAVE_FORMATS
     from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS, TARGET_EVAL_SEEDS
 
     train, source, target = (format_seeds(s) for s in (SOURCE_TRAIN_SEEDS, SOURCE_EVAL_SEEDS, TARGET_EVAL_SEEDS))
@@ -61,6 +62,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="contract bag with /camera/semantic/ground_truth to train on (repeatable)")
     p.add_argument("--bag-every", type=int, default=1, help="use every n-th frame of the bags (default 1)")
     p.add_argument("--model", choices=MODEL_NAMES, default=DEFAULT_MODEL, help=f"network (default {DEFAULT_MODEL})")
+    p.add_argument("--input-norm", choices=INPUT_NORMS,
+                   help="input normalisation: imagenet (mean/std; default) or unit (RGB in [0, 1]; the default "
+                        "with --save-format reference)")
+    p.add_argument("--loss", choices=LOSSES, default="ce",
+                   help="ce (cross-entropy of the logits, default) or softmax_ce (of the softmax probabilities, "
+                        "as the paper's code)")
+    p.add_argument("--save-format", choices=SAVE_FORMATS, default="uda_ros",
+                   help=f"uda_ros (default) or reference: the paper's Lightning layout, which loads in its code "
+                        f"(needs --model {REFERENCE_MODEL}; trains its 40-class layout on unit input)")
     p.add_argument("--epochs", type=int, default=10, help="training epochs (default 10)")
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate, poly-decayed (default 5e-4)")
     p.add_argument("--batch-size", type=int, default=4, help="batch size (default 4)")
@@ -85,6 +95,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from uda_ros.constants import NUM_CLASSES
+    from uda_ros.models.checkpoint import check_reference_format
+    from uda_ros.models.registry import REFERENCE_CLASSES
     from uda_ros.train.pretrain import PretrainConfig, pretrain
     from uda_ros.train.trainer import TrainConfig
 
@@ -105,6 +118,13 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"{bag}: no such bag (file or directory)")
     if args.device == "cuda" and not torch.cuda.is_available():
         raise InputError("--device cuda: no CUDA device is available")
+    reference = args.save_format == "reference"
+    num_classes = REFERENCE_CLASSES if reference else NUM_CLASSES
+    input_norm = args.input_norm or ("unit" if reference else "imagenet")
+    if reference:
+        check_reference_format(args.model, num_classes, input_norm, source="the network asked for")
+        if args.half:
+            raise InputError("--half: the reference format stores float32 (the paper's code loads it as it is)")
     torch.set_num_threads(args.threads)
     cfg = PretrainConfig(
         sim_seeds=seeds,
@@ -114,10 +134,14 @@ def run(args: argparse.Namespace) -> int:
         bags=tuple(args.bag),
         bag_every=args.bag_every,
         model=args.model,
+        num_classes=num_classes,
+        input_norm=input_norm,
+        save_format=args.save_format,
         size=parse_size(args.size),
         crop=parse_size(args.crop) if args.crop else None,
         scale=tuple(args.scale) if args.scale else None,
-        train=TrainConfig(lr=args.lr, batch_size=args.batch_size, epochs=args.epochs, seed=args.seed, schedule="poly"),
+        train=TrainConfig(lr=args.lr, batch_size=args.batch_size, epochs=args.epochs, seed=args.seed, schedule="poly",
+                          loss=args.loss),
         eval_source_seeds=parse_seeds(args.eval_source_seeds),
         eval_target_seeds=parse_seeds(args.eval_target_seeds),
         eval_frames_per_scene=args.eval_frames,

@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from uda_ros.constants import STRATEGIES
+from uda_ros.constants import LOSSES, STRATEGIES
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.pipeline.stages import (
@@ -221,11 +221,14 @@ class TrainerConfig:
     seed: int = 0
     device: str = "cpu"
     figure_rows: int = 4
+    loss: str = "ce"  # fine-tuning loss: "ce" or "softmax_ce" (the paper's code), see train/trainer.py
 
     def __post_init__(self) -> None:
         unknown = [s for s in (self.strategy, *self.strategies) if s not in STRATEGIES]
         if unknown or self.strategy == "pt":
             raise ValueError(f"unknown strategies {unknown} (deployed strategy must be one of mc, ir_g, ir_i, ir_gi)")
+        if self.loss not in LOSSES:
+            raise ValueError(f"unknown loss {self.loss!r} (choose one of {', '.join(LOSSES)})")
 
     def trained(self, final: bool) -> tuple[str, ...]:
         """Strategies a round fine-tunes: all of them in the final round, else only the deployed one."""
@@ -283,7 +286,8 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
 
     out.mkdir(parents=True, exist_ok=True)
     model_name = getattr(source_model, "model_name", None)
-    ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device)
+    ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device,
+                           loss=cfg.loss)
     result = RoundResult()
     models = {"pt": source_model}
     timing: dict[str, float] = {}

@@ -11,13 +11,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from uda_ros.models.registry import normalize_images
+from uda_ros.models.registry import class_logits, input_norm_of, normalize_images
 
 
 class Predictor:
-    """Wraps a segmentation model (logits over NYU40 ids 0..40) for per-frame labelling.
+    """Wraps a segmentation model of either class layout (registry.py) for per-frame labelling.
 
-    Id 0 (unlabeled) is never predicted: the argmax runs over classes 1..40 only. `input_size`
+    Predictions are NYU40 ids 1..40: a 41-channel model's argmax runs over channels 1..40 (id 0,
+    unlabeled, is never predicted), a 40-channel model's channel k is id k + 1. Images are normalised
+    as the model's `input_norm` says. `input_size`
     (width, height) optionally resizes images for the network and the logits back to the image size.
     predict() may run in one thread while swap_weights()/swap_model() run in another: a swap builds
     the new model first and then replaces the reference under a lock, so a call in progress finishes
@@ -64,14 +66,17 @@ class Predictor:
             self._model = model
 
     def swap_weights(self, state: Any) -> None:
-        """Replace the weights by a state dict or checkpoint object (any format load_checkpoint accepts)."""
+        """Replace the weights by a state dict or checkpoint object (any format load_checkpoint accepts)
+        of the same network and class layout; an input normalisation stored with it is taken over."""
         from uda_ros.models.checkpoint import load_state_into
 
         current = self.model
         name = getattr(current, "model_name", None)
         new = copy.deepcopy(current).cpu()
         if name is not None:
-            load_state_into(new, state, model_name=name)
+            meta = load_state_into(new, state, model_name=name)
+            if meta.get("input_norm"):
+                new.input_norm = meta["input_norm"]
         else:
             new.load_state_dict(state, strict=True)
         new.model_name = name
@@ -79,10 +84,11 @@ class Predictor:
 
     @torch.inference_mode()
     def logits(self, rgb: np.ndarray) -> torch.Tensor:
-        """(B, H, W, 3) uint8 RGB -> float32 logits (B, 41, H, W) on this predictor's device."""
+        """(B, H, W, 3) uint8 RGB -> float32 logits (B, C, H, W) in the model's class layout, on this
+        predictor's device."""
         model = self.model
         x = torch.from_numpy(np.ascontiguousarray(rgb)).to(self.device).permute(0, 3, 1, 2)
-        x = normalize_images(x)
+        x = normalize_images(x, input_norm_of(model))
         size = x.shape[-2:]
         if self.input_size is not None and tuple(self.input_size[::-1]) != tuple(size):
             x = F.interpolate(x, size=self.input_size[::-1], mode="bilinear", align_corners=False, antialias=True)
@@ -106,7 +112,7 @@ class Predictor:
             raise ValueError(f"expected uint8 RGB (H, W, 3) or (B, H, W, 3), got {rgb.dtype} {rgb.shape}")
         labels, probs = [], []
         for start in range(0, len(batch), self.batch_size):
-            logits = self.logits(batch[start : start + self.batch_size])[:, 1:]
+            logits = class_logits(self.logits(batch[start : start + self.batch_size]))  # ids 1..40
             labels.append((logits.argmax(1) + 1).to(torch.uint8).cpu().numpy())
             if probabilities:
                 p = torch.softmax(logits, dim=1)

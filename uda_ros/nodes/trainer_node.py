@@ -46,7 +46,8 @@ class TrainerNode(Node):
                 strategies=tuple(p("strategies", list(STRATEGIES), "strategies trained and evaluated in the final round")),
                 epochs=p("epochs", 10, "fine-tuning epochs (ir_gi runs half)"), lr=p("lr", 1e-5, "learning rate"),
                 batch_size=p("batch_size", 4, "batch size"), seed=p("seed", 0, "training seed"),
-                device=p("device", "cpu", "torch device: cpu or cuda"), figure_rows=p("figure_rows", 4, "rows per figure"))
+                device=p("device", "cpu", "torch device: cpu or cuda"), figure_rows=p("figure_rows", 4, "rows per figure"),
+                loss=p("loss", "ce", "fine-tuning loss: ce or softmax_ce (the paper's code)"))
         except ValueError as exc:
             raise InputError(str(exc)) from None
         transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from uda_ros.constants import STRATEGIES
+from uda_ros.constants import LOSSES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
 from uda_ros.io.bag_reader import BagReader
@@ -45,10 +45,14 @@ class AdaptConfig:
     sam_checkpoint: Path | None = None
     labels_topic: str | None = None
     model: Path | None = None  # checkpoint; None = the committed default
+    input_norm: str | None = None  # for a checkpoint that does not say; None = stored / format default
     epochs: int = 10
     lr: float = 1e-5
     batch_size: int = 4
     freeze_batchnorm: bool = True  # see TrainConfig.freeze_batchnorm
+    loss: str = "ce"  # trainer loss: "ce" or "softmax_ce" (the paper's code)
+    save_models: bool = False  # write OUT/models/<strategy>.pt for every fine-tuned strategy
+    save_format: str = "uda_ros"  # "uda_ros" or "reference" (loads in the paper's code)
     device: str = "cpu"
     train_workers: int = 0  # processes that fine-tune strategies side by side; 0 = auto_workers
     seed: int = 0
@@ -68,6 +72,14 @@ class AdaptConfig:
             raise InputError(f"--epochs must be >= 1, got {self.epochs}")
         if self.train_workers < 0:
             raise InputError(f"--train-workers must be >= 0, got {self.train_workers}")
+        from uda_ros.models.registry import INPUT_NORMS, SAVE_FORMATS
+
+        if self.loss not in LOSSES:
+            raise InputError(f"--loss: unknown {self.loss!r} (choose from {', '.join(LOSSES)})")
+        if self.save_format not in SAVE_FORMATS:
+            raise InputError(f"--save-format: unknown {self.save_format!r} (choose from {', '.join(SAVE_FORMATS)})")
+        if self.input_norm is not None and self.input_norm not in INPUT_NORMS:
+            raise InputError(f"--input-norm: unknown {self.input_norm!r} (choose from {', '.join(INPUT_NORMS)})")
 
 
 class Stopwatch:
@@ -93,8 +105,9 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF
-    from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
+    from uda_ros.models.checkpoint import check_reference_format, default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
+    from uda_ros.models.registry import input_norm_of, num_outputs
 
     cfg.validate()
     torch.manual_seed(cfg.seed)
@@ -116,7 +129,10 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         raise InputError(f"{cfg.bag}: no frames to adapt on")
 
     model_path = Path(cfg.model) if cfg.model else default_checkpoint_path()
-    source_model, model_meta = load_checkpoint(model_path, device=cfg.device)
+    source_model, model_meta = load_checkpoint(model_path, device=cfg.device, input_norm=cfg.input_norm)
+    if cfg.save_models and cfg.save_format == "reference":  # refused before any work
+        check_reference_format(source_model.model_name, num_outputs(source_model), input_norm_of(source_model),
+                               source=str(model_path))
     predictor = Predictor(source_model, device=cfg.device)
 
     def y_star(frame: Frame) -> np.ndarray:
@@ -167,10 +183,12 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     # One copy of the source model fine-tuned per strategy; every model evaluated on the test frames.
     models = {"pt": source_model}
     ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device,
-                           freeze_batchnorm=cfg.freeze_batchnorm)
+                           freeze_batchnorm=cfg.freeze_batchnorm, loss=cfg.loss)
     t0 = time.perf_counter()
     models.update(finetune_strategies(source_model, images, sets, cfg.strategies, ftcfg, workers=cfg.train_workers))
     clock.add("train", t0)
+    if cfg.save_models:
+        _save_models(cfg, models, model_path)
     t0 = time.perf_counter()
     evaluation = evaluate_models({s: Predictor(m, device=cfg.device) for s, m in models.items()},
                                  _take(test_reader, test_idx, "evaluate"), figure_rows=cfg.figure_rows,
@@ -183,16 +201,34 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
 
     report["per_class"] = per_class
     report["frames"] = {"adapt": len(images), "test": evaluation.frames, "integrated": integrated}
-    report["config"] = _config_dict(cfg, model_path, model_meta)
+    report["config"] = _config_dict(cfg, model_path, model_meta, source_model)
     report["timing_s"] = {k: round(v, 2) for k, v in clock.seconds.items()}
     write_run_report(cfg.out, report, images=images, label_sets=sets, gts=gts, evaluation=evaluation,
                      figure_rows=cfg.figure_rows)
     return report
 
 
-def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict) -> dict[str, Any]:
+def _save_models(cfg: AdaptConfig, models: dict, model_path: Path) -> None:
+    """OUT/models/<strategy>.pt for every fine-tuned strategy, in cfg.save_format."""
+    from uda_ros.models.checkpoint import save_model
+
+    for strategy, model in models.items():
+        if strategy == "pt":
+            continue
+        meta = {"strategy": strategy, "source_model": str(model_path), "bag": str(cfg.bag), "epochs": cfg.epochs,
+                "loss": cfg.loss, "seed": cfg.seed}
+        save_model(model, cfg.out / "models" / f"{strategy}.pt", model_name=model.model_name, meta=meta,
+                   save_format=cfg.save_format)
+
+
+def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict, model=None) -> dict[str, Any]:
     d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
     d["strategies"] = list(cfg.strategies)
     d["model"] = str(model_path) if cfg.labels_topic is None else None
-    d["model_name"] = model_meta.get("model_name")
+    d["model_name"] = model_meta.get("model_name") or getattr(model, "model_name", None)
+    if model is not None:  # the source model's class layout and input normalisation, as loaded
+        from uda_ros.models.registry import input_norm_of, num_outputs
+
+        d["input_norm"], d["num_classes"] = input_norm_of(model), num_outputs(model)
+        d["checkpoint_format"] = getattr(model, "checkpoint_format", None)
     return d

@@ -42,6 +42,7 @@ class FinetuneConfig:
     seed: int = 0
     device: str = "cpu"
     freeze_batchnorm: bool = True  # see TrainConfig: batch 4 of one room's frames
+    loss: str = "ce"  # trainer.LOSSES: "ce", or "softmax_ce" (the paper's code)
 
 
 RefineFn = Callable[[Frame, np.ndarray], np.ndarray]
@@ -74,8 +75,9 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
 
 
 def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
-                     size: tuple[int, int] | None = None):
-    """The training set of one strategy: each image once per label set it trains on, at `size`.
+                     size: tuple[int, int] | None = None, input_norm: str = "imagenet"):
+    """The training set of one strategy: each image once per label set it trains on, at `size`,
+    normalised as `input_norm` (the model's).
 
     Interleaved so that IR_GI shows each image with both label sets within one epoch.
     """
@@ -84,7 +86,7 @@ def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndar
 
     sets = TRAINING_LABELS[strategy]
     pairs = [resize_pair(images[i], labels[s][i], size) for i in range(len(images)) for s in sets]
-    return LabeledImages([x for x, _ in pairs], [y for _, y in pairs], train_transform())
+    return LabeledImages([x for x, _ in pairs], [y for _, y in pairs], train_transform(input_norm=input_norm))
 
 
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
@@ -92,14 +94,16 @@ def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarr
              on_batch=None):
     """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
 
-    labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`.
+    labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`. The
+    model keeps its class layout and input normalisation (models/registry.py).
     """
+    from uda_ros.models.registry import input_norm_of
     from uda_ros.train.trainer import TrainConfig, train
 
-    # Fine-tune at the resolution the network was trained at.
-    dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None))
+    # Fine-tune at the resolution the network was trained at, with its input normalisation.
+    dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None), input_norm_of(model))
     tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed,
-                       freeze_batchnorm=cfg.freeze_batchnorm)
+                       freeze_batchnorm=cfg.freeze_batchnorm, loss=cfg.loss)
     train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log,
           on_batch=on_batch)
     return model.eval()

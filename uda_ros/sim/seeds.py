@@ -9,6 +9,7 @@ office), so every run of 5 consecutive seeds covers every room type once.
   in its own domain (the upper reference of the domain gap).
 * ``TARGET_EVAL_SEEDS`` (100..104, domain "target"): the target rooms adaptation is run and measured on
   (cross-sequence protocol: adapt on sequence 0, test on sequence 1 of the same room).
+* ``TARGET_DEV_SEEDS`` (110..124, domain "target"): development rooms, see its docstring.
 
 The sets are disjoint, so no room of the evaluation is seen in pre-training in any style.
 """
@@ -20,6 +21,9 @@ import numpy as np
 SOURCE_TRAIN_SEEDS: tuple[int, ...] = tuple(range(24))
 SOURCE_EVAL_SEEDS: tuple[int, ...] = tuple(range(50, 55))
 TARGET_EVAL_SEEDS: tuple[int, ...] = tuple(range(100, 105))
+TARGET_DEV_SEEDS: tuple[int, ...] = tuple(range(110, 125))
+"""Target rooms for every design choice (tuning, defaults), disjoint from the evaluation rooms and the
+pre-training rooms; session 4's geometric-segmenter tuning used 110, 111, 112, 116, 117, 121, 122 of them."""
 
 # Stream tags: each kind of randomness draws from its own stream, so e.g. changing the frame count
 # or the trajectory never changes the room, and sensor noise of frame i never depends on frame i-1.

@@ -15,11 +15,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from uda_ros.constants import NUM_CLASSES
 from uda_ros.eval.metrics import ConfusionMatrix
 from uda_ros.frames import Frame
-from uda_ros.models.checkpoint import save_checkpoint
+from uda_ros.models.checkpoint import check_reference_format, save_checkpoint, save_model
 from uda_ros.models.predictor import Predictor
-from uda_ros.models.registry import DEFAULT_MODEL, build_model
+from uda_ros.models.registry import DEFAULT_INPUT_NORM, DEFAULT_MODEL, build_model
 from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS, TARGET_EVAL_SEEDS
 from uda_ros.train.datasets import LabeledImages, bag_frames, labeled_arrays, resize_pair, sim_frames
 from uda_ros.train.trainer import TrainConfig, TrainResult, train
@@ -43,6 +44,9 @@ class PretrainConfig:
     bags: tuple[Path, ...] = ()  # contract bags with /camera/semantic/ground_truth
     bag_every: int = 1  # use every n-th frame of the bags
     model: str = DEFAULT_MODEL
+    num_classes: int = NUM_CLASSES  # class layout: 41 (NYU40 ids 0..40) or 40 (the reference layout)
+    input_norm: str = DEFAULT_INPUT_NORM  # "imagenet" or "unit" (RGB in [0, 1], the reference network's)
+    save_format: str = "uda_ros"  # or "reference": the paper's Lightning layout (40 classes, unit input)
     size: tuple[int, int] = (320, 240)  # (width, height) every image is resampled to
     crop: tuple[int, int] | None = None  # random training crop (width, height); None = whole image
     scale: tuple[float, float] | None = None  # random rescale range before the crop (needs crop)
@@ -93,7 +97,7 @@ def training_set(cfg: PretrainConfig, *, progress: bool = True) -> LabeledImages
         imgs, lbls = labeled_arrays(bar, size=cfg.size, source=name)
         images += imgs
         labels += lbls
-    return LabeledImages(images, labels, train_transform(crop=cfg.crop, scale=cfg.scale))
+    return LabeledImages(images, labels, train_transform(crop=cfg.crop, scale=cfg.scale, input_norm=cfg.input_norm))
 
 
 def pretrain(
@@ -105,10 +109,12 @@ def pretrain(
     from there, and the file is removed once `out` is written.
     """
     out = Path(out)
+    if cfg.save_format == "reference":  # refused before any work
+        check_reference_format(cfg.model, cfg.num_classes, cfg.input_norm, source="the network to train")
     t0 = time.perf_counter()
     dataset = training_set(cfg, progress=progress)
     log(f"training images: {len(dataset)} at {cfg.size[0]}x{cfg.size[1]} ({time.perf_counter() - t0:.0f} s to load)")
-    model = build_model(cfg.model, pretrained_backbone=True)
+    model = build_model(cfg.model, pretrained_backbone=True, num_classes=cfg.num_classes, input_norm=cfg.input_norm)
     model.input_size = tuple(cfg.size)  # saved with the checkpoint: inference and fine-tuning resample to it
     resume = out.with_name(out.name + ".resume")
     data = {
@@ -143,7 +149,10 @@ def pretrain(
         "miou": miou,
         "torch": str(torch.__version__),
     }
-    save_checkpoint(model, out, model_name=cfg.model, meta=meta, half=cfg.half)
+    if cfg.save_format == "reference":
+        save_model(model, out, model_name=cfg.model, meta=meta, save_format="reference")
+    else:
+        save_checkpoint(model, out, model_name=cfg.model, meta=meta, half=cfg.half)
     resume.unlink(missing_ok=True)
     log(f"checkpoint: {out}")
     return PretrainResult(checkpoint=out, train=result, miou=miou, images=len(dataset))

@@ -1,7 +1,10 @@
 """The one training loop: source pre-training and the paper's target fine-tuning.
 
 Fine-tuning follows the paper: Adam, lr 1e-5, batch 4, 10 epochs, cross-entropy with label 0 ignored
-(5 epochs for IR_GI, whose data set holds every image twice: uda_ros.pipeline.stages.epochs_for). Runs are
+(5 epochs for IR_GI, whose data set holds every image twice: uda_ros.pipeline.stages.epochs_for). The
+loss is TrainConfig.loss: "ce" (cross-entropy of the logits) or "softmax_ce" (the paper's code:
+cross-entropy applied to the softmax probabilities). Targets follow the model's class layout
+(registry.training_targets: label - 1 with -1 ignored for a 40-channel model). Runs are
 reproducible: every epoch reseeds torch, numpy, random and the DataLoader's shuffling from
 (seed, epoch), so a run resumed from its checkpoint continues exactly as the uninterrupted run would.
 """
@@ -18,15 +21,31 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from uda_ros.constants import IGNORE_ID
+from uda_ros.constants import IGNORE_ID, LOSSES
 from uda_ros.errors import InputError
 from uda_ros.models.checkpoint import load_state_into, read_checkpoint, save_checkpoint
+from uda_ros.models.registry import ignore_index, num_outputs, training_targets
 
 SCHEDULES = ("constant", "poly")
+# LOSSES: "ce" is F.cross_entropy(logits, target); "softmax_ce" is F.cross_entropy(softmax(logits), target),
+# the loss of the paper's code (Finetune/models/semantic_segmentator.py): bounded, since the "logits"
+# it sees are probabilities in [0, 1]. Both average over the labelled pixels (the paper's code takes
+# reduction="none" and then the mean over all pixels, unlabeled ones counting 0).
+
+
+def loss_function(name: str, ignore: int) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """loss(logits (B, C, H, W), targets (B, H, W)) for a name in LOSSES; targets equal to `ignore` count
+    for nothing."""
+    if name == "ce":
+        return lambda logits, target: F.cross_entropy(logits, target, ignore_index=ignore)
+    if name == "softmax_ce":
+        return lambda logits, target: F.cross_entropy(torch.softmax(logits, dim=1), target, ignore_index=ignore)
+    raise InputError(f"unknown loss {name!r}; choose one of {', '.join(LOSSES)}")
 
 
 @dataclass
@@ -43,8 +62,11 @@ class TrainConfig:
     # consecutive frames of one room are one view's statistics, not the domain's: with them updated,
     # fine-tuning on room 102's Y^MC fell from 44.8 to 38.1 mIoU in 2 epochs; frozen, 44.1 (45.7 at 10).
     freeze_batchnorm: bool = False
+    loss: str = "ce"  # one of LOSSES
 
     def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise InputError(f"unknown loss {self.loss!r}; choose one of {', '.join(LOSSES)}")
         if self.schedule not in SCHEDULES:
             raise InputError(f"unknown lr schedule {self.schedule!r}; choose one of {', '.join(SCHEDULES)}")
         if self.lr <= 0 or self.batch_size < 1 or self.epochs < 0:
@@ -135,7 +157,8 @@ def train(
     if cfg.channels_last:
         model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    criterion = nn.CrossEntropyLoss(ignore_index=IGNORE_ID)
+    channels = num_outputs(model)
+    criterion = loss_function(cfg.loss, ignore_index(channels))
     path = Path(checkpoint_path) if checkpoint_path is not None else None
     start_epoch, losses = _resume(model, optimizer, path, model_name, cfg, log) if path else (0, [])
 
@@ -170,7 +193,7 @@ def train(
             x = x.to(device, non_blocking=True)
             if cfg.channels_last:
                 x = x.contiguous(memory_format=torch.channels_last)
-            y = y.to(device, non_blocking=True)
+            y = training_targets(y.to(device, non_blocking=True), channels)
             loss = criterion(model(x), y)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

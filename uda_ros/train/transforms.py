@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torchvision import transforms as T
 
 from uda_ros.constants import IGNORE_ID
-from uda_ros.models.registry import normalize_images
+from uda_ros.models.registry import DEFAULT_INPUT_NORM, check_input_norm, normalize_images
 
 Pair = tuple[torch.Tensor, torch.Tensor]
 
@@ -96,10 +96,13 @@ class ColorJitter:
 
 
 class Normalize:
-    """uint8 image -> float network input (ImageNet statistics, see models.registry)."""
+    """uint8 image -> float network input: "imagenet" statistics or "unit" [0, 1] (see models.registry)."""
+
+    def __init__(self, norm: str = DEFAULT_INPUT_NORM) -> None:
+        self.norm = check_input_norm(norm)
 
     def __call__(self, image: torch.Tensor, label: torch.Tensor) -> Pair:
-        return normalize_images(image), label
+        return normalize_images(image, self.norm), label
 
 
 def train_transform(
@@ -108,8 +111,9 @@ def train_transform(
     jitter: tuple[float, float, float, float] | None = (0.3, 0.3, 0.3, 0.03),
     scale: tuple[float, float] | None = None,
     crop: tuple[int, int] | None = None,
+    input_norm: str = DEFAULT_INPUT_NORM,
 ) -> Compose:
-    """Flip + colour jitter (+ optional scale and (width, height) crop) + normalisation.
+    """Flip + colour jitter (+ optional scale and (width, height) crop) + normalisation `input_norm`.
 
     scale needs crop: batches need one image size.
     """
@@ -124,9 +128,9 @@ def train_transform(
         steps.append(RandomHorizontalFlip())
     if jitter is not None:
         steps.append(ColorJitter(*jitter))
-    steps.append(Normalize())
+    steps.append(Normalize(input_norm))
     return Compose(steps)
 
 
-def eval_transform() -> Compose:
-    return Compose([ToTensor(), Normalize()])
+def eval_transform(input_norm: str = DEFAULT_INPUT_NORM) -> Compose:
+    return Compose([ToTensor(), Normalize(input_norm)])

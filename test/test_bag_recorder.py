@@ -16,7 +16,7 @@ from uda_ros.io import image_codec as codec
 
 
 @pytest.mark.ros
-def test_recorder_joining_late_records_the_latched_topic_with_its_offered_qos(tmp_path, sim_bag, monkeypatch):
+def test_recorder_joining_late_records_the_latched_topic_with_its_offered_qos(tmp_path, sim_bag):
     from rosbags.rosbag2 import Reader
 
     rec = tmp_path / "recorded"
@@ -50,5 +50,5 @@ def test_recorder_joining_late_records_the_latched_topic_with_its_offered_qos(tm
         assert qos[TOPIC_SEQUENCE][0].durability.name == "TRANSIENT_LOCAL" and qos[TOPIC_POSE]
         ((conn, _, raw),) = [m for m in reader.messages() if m[0].topic == TOPIC_SEQUENCE]
         assert json.loads(codec.deserialize(raw, conn.msgtype).data)["frames"] == 15
-    messages, _, chunks = read_mcap(rec / "recorded.mcap", monkeypatch)
+    messages, _, chunks = read_mcap(rec / "recorded.mcap")
     assert set(chunks) == {"zstd"} and json.loads(messages[0][3].data)["frames"] == 15

@@ -382,24 +382,11 @@ def test_mcap_ros2_reader_decodes_our_bag(tmp_path):
     assert got["/uda/model/update"][3].data == "ckpt.pt"
 
 
-def read_mcap(path: Path, monkeypatch) -> tuple[list, list, list]:
-    """(decoded messages, metadata records, chunk compressions) of an MCAP file through the `mcap` reader.
-
-    The reader inflates zstd chunks with the `zstandard` package, which this environment does not pin;
-    where it is missing, the same frames are inflated by the zstd module rosbags itself uses.
-    """
-    import mcap.stream_reader
+def read_mcap(path: Path) -> tuple[list, list, list]:
+    """(decoded messages, metadata records, chunk compressions) of an MCAP file through the `mcap` reader."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    try:
-        import zstandard  # noqa: F401
-    except ImportError:
-        from types import SimpleNamespace
-
-        from backports import zstd
-
-        monkeypatch.setattr(mcap.stream_reader, "zstandard", SimpleNamespace(decompress=lambda data, _size: zstd.decompress(data)))
     with open(path, "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         messages = list(reader.iter_decoded_messages())
@@ -409,7 +396,7 @@ def read_mcap(path: Path, monkeypatch) -> tuple[list, list, list]:
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd"])
-def test_bags_carry_jazzy_metadata_version_9_and_open_compressed(tmp_path, monkeypatch, compression):
+def test_bags_carry_jazzy_metadata_version_9_and_open_compressed(tmp_path, compression):
     import yaml
 
     from uda_ros.io.bag_writer import Rosbag2Writer
@@ -425,7 +412,7 @@ def test_bags_carry_jazzy_metadata_version_9_and_open_compressed(tmp_path, monke
         assert r.ros_distro == "jazzy" and [c.topic for c in r.connections] == [T.color]
         (_, _, raw), = list(r.messages())
         np.testing.assert_array_equal(codec.decode_color(codec.deserialize(raw, codec.IMAGE), T.color), f.rgb)
-    messages, metadata, chunks = read_mcap(bag / "bag.mcap", monkeypatch)
+    messages, metadata, chunks = read_mcap(bag / "bag.mcap")
     assert chunks == ["zstd" if compression == "zstd" else ""]
     assert bytes(messages[0][3].data) == f.rgb.tobytes()
     (record,) = [m for m in metadata if m.name == "rosbag2"]

@@ -174,6 +174,17 @@ def test_save_checkpoint_replaces_only_checkpoints(tmp_path):
     assert outputs.is_checkpoint(other)
 
 
+def test_a_reference_layout_checkpoint_of_this_project_is_recognised(tmp_path):
+    import torch
+
+    from uda_ros.models.checkpoint import REFERENCE_PREFIX
+
+    state = {REFERENCE_PREFIX + "backbone.conv1.weight": torch.zeros(1)}
+    torch.save({"state_dict": state, "epoch": 0, "global_step": 0, "uda_ros": {"model_name": "x"}}, tmp_path / "a.ckpt")
+    torch.save({"state_dict": state, "epoch": 0, "global_step": 0}, tmp_path / "paper.ckpt")  # the paper's own file
+    assert outputs.is_checkpoint(tmp_path / "a.ckpt") and not outputs.is_checkpoint(tmp_path / "paper.ckpt")
+
+
 # --- adapt ----------------------------------------------------------------------------------------
 
 

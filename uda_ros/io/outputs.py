@@ -8,7 +8,7 @@ later run recognises it:
 | bag         | `sim`, `scannet2bag`, bag_recorder_node     | a directory holding `.uda_ros_bag` (BagWriter writes it), or a `sim.json` with "sim_version" or a `scannet2bag.json` with "provenance" (bags written before the mark) |
 | sequences   | `sim --sequences N` (N > 1)                 | a directory holding `.uda_ros_sequences`, or holding only seq<k> bags |
 | run         | `adapt`, scripts/run_graph.sh               | a directory holding `report.json` or `.uda_ros_run` (written first, so a run that failed midway is recognised too) |
-| checkpoint  | `pretrain` (save_checkpoint)                | a file that torch.load(weights_only=True) reads as a dict with this project's "format" and a "state_dict" |
+| checkpoint  | `pretrain` (save_checkpoint, save_reference_checkpoint) | a file that torch.load(weights_only=True) reads as a dict with a "state_dict" and this project's "format", or in the reference layout with this project's meta under "uda_ros" |
 | table       | `table`                                     | a directory holding `table.md` (written before the plots), or only table files and run directories |
 
 An absent path may always be written, and so may an empty directory where the output is a directory.
@@ -88,13 +88,16 @@ def is_checkpoint(path: Path) -> bool:
         return False
     import torch
 
-    from uda_ros.models.checkpoint import CHECKPOINT_FORMAT
+    from uda_ros.models.checkpoint import CHECKPOINT_FORMAT, is_reference_checkpoint
 
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
     except Exception:  # noqa: BLE001 - whatever it is, it is not a checkpoint this project can read
         return False
-    return isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT and isinstance(obj.get("state_dict"), dict)
+    if not isinstance(obj, dict) or not isinstance(obj.get("state_dict"), dict):
+        return False
+    # Ours, or the paper's reference layout as --save-format reference writes it (our meta under "uda_ros").
+    return obj.get("format") == CHECKPOINT_FORMAT or (is_reference_checkpoint(obj) and isinstance(obj.get("uda_ros"), dict))
 
 
 #: What `uda-ros table` writes into its directory (uda_ros.eval.table.TABLE_FILES).

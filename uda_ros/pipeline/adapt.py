@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from uda_ros.constants import STRATEGIES
+from uda_ros.constants import LOSSES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
 from uda_ros.io.bag_reader import BagReader
@@ -50,10 +50,14 @@ class AdaptConfig:
     sam_checkpoint: Path | None = None
     labels_topic: str | None = None
     model: Path | None = None  # checkpoint; None = the committed default
+    input_norm: str | None = None  # for a checkpoint that does not say; None = stored / format default
     epochs: int = 10
     lr: float = 1e-5
     batch_size: int = 4
     freeze_batchnorm: bool = True  # see TrainConfig.freeze_batchnorm
+    loss: str = "ce"  # trainer loss: "ce" or "softmax_ce" (the paper's code)
+    save_models: bool = False  # write OUT/models/<strategy>.pt for every fine-tuned strategy
+    save_format: str = "uda_ros"  # "uda_ros" or "reference" (loads in the paper's code)
     device: str = "cpu"
     train_workers: int = 0  # processes that fine-tune strategies side by side; 0 = auto_workers
     seed: int = 0
@@ -79,6 +83,14 @@ class AdaptConfig:
             raise InputError(f"--mc-fill must be one of {', '.join(MC_FILL_MODES)}, got {self.mc_fill!r}")
         if self.train_workers < 0:
             raise InputError(f"--train-workers must be >= 0, got {self.train_workers}")
+        from uda_ros.models.registry import INPUT_NORMS, SAVE_FORMATS
+
+        if self.loss not in LOSSES:
+            raise InputError(f"--loss: unknown {self.loss!r} (choose from {', '.join(LOSSES)})")
+        if self.save_format not in SAVE_FORMATS:
+            raise InputError(f"--save-format: unknown {self.save_format!r} (choose from {', '.join(SAVE_FORMATS)})")
+        if self.input_norm is not None and self.input_norm not in INPUT_NORMS:
+            raise InputError(f"--input-norm: unknown {self.input_norm!r} (choose from {', '.join(INPUT_NORMS)})")
 
 
 class Stopwatch:
@@ -104,8 +116,9 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
     from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF, valid_pose
-    from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
+    from uda_ros.models.checkpoint import check_reference_format, default_checkpoint_path, load_checkpoint
     from uda_ros.models.predictor import Predictor
+    from uda_ros.models.registry import input_norm_of, num_outputs
 
     from uda_ros.io import outputs
     from uda_ros.io.atomic import atomic_path
@@ -144,7 +157,10 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     except MapMemoryError as exc:
         raise InputError(f"{cfg.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
 
-    source_model, model_meta = load_checkpoint(model_path, device=cfg.device)
+    source_model, model_meta = load_checkpoint(model_path, device=cfg.device, input_norm=cfg.input_norm)
+    if cfg.save_models and cfg.save_format == "reference":  # refused before any work
+        check_reference_format(source_model.model_name, num_outputs(source_model), input_norm_of(source_model),
+                               source=str(model_path))
     predictor = Predictor(source_model, device=cfg.device)
 
     def y_star(frame: Frame) -> np.ndarray:
@@ -221,7 +237,7 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     # One copy of the source model fine-tuned per strategy; every model evaluated on the test frames.
     models = {"pt": source_model}
     ftcfg = FinetuneConfig(epochs=cfg.epochs, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, device=cfg.device,
-                           freeze_batchnorm=cfg.freeze_batchnorm)
+                           freeze_batchnorm=cfg.freeze_batchnorm, loss=cfg.loss)
     t0 = time.perf_counter()
     models.update(finetune_strategies(source_model, images, sets, cfg.strategies, ftcfg, workers=cfg.train_workers))
     clock.add("train", t0)
@@ -239,7 +255,7 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
     report["frames"] = {"adapt": len(adapt_idx), "test": evaluation.frames, "integrated": integrated,
                         "scored": len(gts) if scored else 0}
     report["coverage"] = {"mc_hit": hit_fraction(hits, gts)}
-    report["config"] = _config_dict(cfg, model_path, model_meta)
+    report["config"] = _config_dict(cfg, model_path, model_meta, source_model)
     report["timing_s"] = {k: round(v, 2) for k, v in clock.seconds.items()}
     # The run directory is written beside `out` and then replaces it whole: no file of an older run stays.
     with atomic_path(cfg.out, owned=outputs.owned_by(outputs.RUN, cfg.force)) as run_dir:
@@ -247,12 +263,33 @@ def run_adapt(cfg: AdaptConfig) -> dict[str, Any]:
         outputs.write_marker(run_dir, outputs.RUN_MARKER, kind="run", command="adapt")
         write_run_report(run_dir, report, images=images, label_sets=sets, gts=gts, evaluation=evaluation,
                          figure_rows=cfg.figure_rows)
+        if cfg.save_models:
+            _save_models(cfg, models, model_path, run_dir)
     return report
 
 
-def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict) -> dict[str, Any]:
+def _save_models(cfg: AdaptConfig, models: dict, model_path: Path, run_dir: Path) -> None:
+    """RUN_DIR/models/<strategy>.pt for every fine-tuned strategy, in cfg.save_format (RUN_DIR: the run
+    directory being written, which replaces cfg.out whole)."""
+    from uda_ros.models.checkpoint import save_model
+
+    for strategy, model in models.items():
+        if strategy == "pt":
+            continue
+        meta = {"strategy": strategy, "source_model": str(model_path), "bag": str(cfg.bag), "epochs": cfg.epochs,
+                "loss": cfg.loss, "seed": cfg.seed}
+        save_model(model, run_dir / "models" / f"{strategy}.pt", model_name=model.model_name, meta=meta,
+                   save_format=cfg.save_format)
+
+
+def _config_dict(cfg: AdaptConfig, model_path: Path, model_meta: dict, model=None) -> dict[str, Any]:
     d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "force"}
     d["strategies"] = list(cfg.strategies)
     d["model"] = str(model_path) if cfg.labels_topic is None else None
-    d["model_name"] = model_meta.get("model_name")
+    d["model_name"] = model_meta.get("model_name") or getattr(model, "model_name", None)
+    if model is not None:  # the source model's class layout and input normalisation, as loaded
+        from uda_ros.models.registry import input_norm_of, num_outputs
+
+        d["input_norm"], d["num_classes"] = input_norm_of(model), num_outputs(model)
+        d["checkpoint_format"] = getattr(model, "checkpoint_format", None)
     return d

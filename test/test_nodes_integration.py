@@ -289,7 +289,8 @@ def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp
     # The report names the refine node's segmenter and times every stage, as `uda-ros adapt`'s does.
     assert (report["config"]["segmenter"], report["config"]["mc_fill"]) == ("geometric", "nearest")
     assert list(report["timing_s"]) == ["segment", "integrate", "render", "refine", "train", "evaluate", "total"]
-    assert all(v > 0 for v in report["timing_s"].values()), report["timing_s"]
+    # Refinement is not waited for here (mc trains on Y^MC alone), so its time may still be 0.
+    assert all(v > 0 for k, v in report["timing_s"].items() if k != "refine"), report["timing_s"]
     assert "segmenter: geometric" in (run / "report.md").read_text()
     topics = recorded(rec)
     for topic in ("/uda/labels/prediction", "/uda/labels/multiview", "/uda/labels/refined/grid"):

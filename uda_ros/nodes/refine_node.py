@@ -98,11 +98,11 @@ class RefineNode(Node):
         if segmenter == "oracle":
             sub(codec.IMAGE, instance_topic, self._on_part(instance_topic, codec.IMAGE, codec.decode_instance))
         sub(codec.IMAGE, multiview_topic, self._on_multiview(multiview_topic), rc.stream_qos(1000))
+        self._write_progress = rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
+                                                   "refine_s": round(self.seconds, 2), "segmenter": segmenter})
         self._worker = threading.Thread(target=self._refine_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
-        rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
-                                                   "refine_s": round(self.seconds, 2), "segmenter": segmenter})
 
     def _on_info(self, topic: str):
         def take(raw: bytes) -> None:
@@ -187,6 +187,8 @@ class RefineNode(Node):
                 continue
             self.refined += 1
             self.seconds += time.perf_counter() - t0
+            if self._queue.empty():  # at once when idle: the trainer's report takes the refine time from it
+                self._write_progress()
 
     def _report(self) -> None:
         s = self.sync.stats

@@ -106,12 +106,12 @@ class RenderNode(Node):
                                  rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
         self.create_subscription(rc.ros_type(codec.POSE_STAMPED), pose_topic,
                                  rc.guarded(self, self._warn, pose_topic, self._on_pose(pose_topic)), qos, raw=True)
+        self._write_progress = rc.report_progress(self, run_dir, lambda: {
+            "keyframes": len(self.scheduler.keyframes), "rendered": self.rendered, "render_s": round(self.render_s, 2),
+            "mc_fill": self.render_cfg.fill, "rounds_started": self.scheduler.rounds_started})
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
-        rc.report_progress(self, run_dir, lambda: {"keyframes": len(self.scheduler.keyframes), "rendered": self.rendered,
-                                                   "render_s": round(self.render_s, 2), "mc_fill": self.render_cfg.fill,
-                                                   "rounds_started": self.scheduler.rounds_started})
 
     # --- inputs -------------------------------------------------------------------------------------
 
@@ -264,6 +264,7 @@ class RenderNode(Node):
             self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
             self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
             self.rendered += 1
+        self._write_progress()  # at once: the trainer's report takes the render time from it
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
                                f"({time.perf_counter() - t0:.1f} s)")
 

@@ -25,16 +25,20 @@ from uda_ros.train.trainer import TrainConfig, train  # noqa: E402
 from uda_ros.train.transforms import train_transform  # noqa: E402
 
 
-def inference_fps(name: str, device: str, size: tuple[int, int], seconds: float) -> float:
-    predictor = Predictor(build_model(name, pretrained_backbone=False), device)
+def seconds_per_frame(predictor: Predictor, size: tuple[int, int], seconds: float) -> tuple[float, int]:
+    """(mean seconds per Y* of a random (width, height) frame, frames timed) over at least `seconds`."""
     rgb = np.random.default_rng(0).integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)
-    for _ in range(3):
+    for _ in range(2):
         predictor.predict(rgb)  # warm-up: allocator, cuDNN / oneDNN kernel choice
     n, t0 = 0, time.perf_counter()
-    while n < 5 or time.perf_counter() - t0 < seconds:
+    while n < 3 or time.perf_counter() - t0 < seconds:
         predictor.predict(rgb)  # returns numpy, so CUDA work is synchronised
         n += 1
-    return n / (time.perf_counter() - t0)
+    return (time.perf_counter() - t0) / n, n
+
+
+def inference_fps(name: str, device: str, size: tuple[int, int], seconds: float) -> float:
+    return 1.0 / seconds_per_frame(Predictor(build_model(name, pretrained_backbone=False), device), size, seconds)[0]
 
 
 def train_images_per_s(name: str, device: str, size: tuple[int, int], batch: int, steps: int) -> float:

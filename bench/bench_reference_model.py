@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is imported
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from bench_models import seconds_per_frame  # noqa: E402
 
 from uda_ros.models.checkpoint import load_checkpoint  # noqa: E402
 from uda_ros.models.predictor import Predictor  # noqa: E402
@@ -25,15 +24,8 @@ from uda_ros.models.registry import REFERENCE_CLASSES, REFERENCE_INPUT_SIZE, REF
 
 
 def ms_per_frame(model: torch.nn.Module, device: str, size: tuple[int, int], seconds: float) -> tuple[float, int]:
-    predictor = Predictor(model, device, input_size=size)
-    rgb = np.random.default_rng(0).integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)
-    for _ in range(2):
-        predictor.predict(rgb)  # warm-up: allocator, cuDNN / oneDNN kernel choice
-    n, t0 = 0, time.perf_counter()
-    while n < 3 or time.perf_counter() - t0 < seconds:
-        predictor.predict(rgb)  # returns numpy, so CUDA work is synchronised
-        n += 1
-    return 1000.0 * (time.perf_counter() - t0) / n, n
+    s, n = seconds_per_frame(Predictor(model, device, input_size=size), size, seconds)
+    return 1000.0 * s, n
 
 
 def main() -> None:

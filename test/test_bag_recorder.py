@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from test_io_bag import read_mcap
-from test_nodes_integration import Graph, sim_bag  # noqa: F401 - fixture
+from graph_helpers import Graph
 from uda_ros.constants import TOPIC_POSE
 from uda_ros.graph import TOPIC_SEQUENCE
 from uda_ros.io import image_codec as codec

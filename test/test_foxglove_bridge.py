@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from foxglove_proto import Proto
-from test_nodes_integration import Graph, random_model, sim_bag  # noqa: F401 - fixtures
+from graph_helpers import Graph
 from uda_ros.constants import NYU40_PALETTE, TOPIC_COLOR, TOPIC_PREDICTION
 from uda_ros.graph import TOPIC_MAP_MESH
 from uda_ros.graph import foxglove_view as fv

@@ -3,7 +3,6 @@ stored arrays checked before training. Fast: no node graph (test_nodes_faults.py
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from test_nodes_integration import Graph, online_bag, private_domain, random_model, sim_bag  # noqa: F401 - fixtures
+from graph_helpers import Graph, private_domain
 from uda_ros.constants import NYU40_PALETTE
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.io import image_codec as codec
@@ -82,7 +82,7 @@ def nan_pose(stamp: int):
 
 
 @pytest.mark.ros
-def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, random_model, monkeypatch):  # noqa: F811
+def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, random_model, monkeypatch):
     domain = private_domain()
     g = Graph(tmp_path, domain)
     probe = Probe(domain, monkeypatch)
@@ -164,7 +164,7 @@ def wait_for(predicate, timeout: float, what: str) -> None:
 
 @pytest.mark.slow
 @pytest.mark.ros
-def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, random_model):  # noqa: F811
+def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, random_model):
     from uda_ros.graph.frame_store import FrameStore
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF
     from uda_ros.models.checkpoint import load_checkpoint
@@ -219,10 +219,10 @@ def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, ra
 @pytest.mark.slow
 @pytest.mark.ros
 def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_written(
-        tmp_path, online_bag, random_model):  # noqa: F811 - fixtures
+        tmp_path, online_bag, random_model):
     import json
 
-    from test_nodes_integration import recorded
+    from graph_helpers import recorded
     from uda_ros.graph.frame_store import FrameStore
     from uda_ros.io.bag_reader import BagReader
 

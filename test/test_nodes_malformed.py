@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from test_nodes_faults import Probe
-from test_nodes_integration import Graph, private_domain
+from graph_helpers import Graph, private_domain
 from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.io import image_codec as codec
 

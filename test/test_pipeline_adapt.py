@@ -1,4 +1,4 @@
-"""End-to-end `uda-ros adapt` on small simulated target scenes (shared/CONTRACT.md sections 3-4)."""
+"""End-to-end `uda-ros adapt` on small simulated target scenes (docs/CONTRACT.md sections 3-4)."""
 
 import itertools
 import json

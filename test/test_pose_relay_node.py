@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from test_nodes_integration import Graph, briefly_trained_model, random_model, recorded, sim_bag  # noqa: F401 - fixtures
+from graph_helpers import Graph, recorded
 from uda_ros.constants import TOPIC_POSE
 from uda_ros.graph.pose_relay import BODY_TO_OPTICAL_XYZW, extrinsic
 from uda_ros.io import image_codec as codec
@@ -80,7 +80,7 @@ def test_relay_gives_back_the_camera_poses_of_a_base_frame_bag(tmp_path, sim_bag
 def test_a_base_frame_bag_adapts_through_the_relay_like_the_camera_bag(tmp_path, sim_bag, briefly_trained_model):
     import json
 
-    from test_nodes_integration import run_graph_sh
+    from graph_helpers import run_graph_sh
 
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=1", "trainer_node:strategies:=[pt,mc,ir_g]", "trainer_node:strategy:=ir_g",

@@ -45,7 +45,7 @@ def colorize(labels: np.ndarray) -> np.ndarray:
     return NYU40_PALETTE[np.clip(labels, 0, NUM_CLASSES - 1)]
 
 
-# --- contract topics (shared/CONTRACT.md sections 1-2) ---------------------------------------
+# --- contract topics (docs/CONTRACT.md sections 1-2) ---------------------------------------
 TOPIC_COLOR = "/camera/color/image_raw"
 TOPIC_COLOR_COMPRESSED = "/camera/color/image_raw/compressed"
 TOPIC_DEPTH = "/camera/depth/image_raw"
@@ -63,5 +63,5 @@ TOPIC_MODEL_UPDATE = "/uda/model/update"
 FRAME_ID_MAP = "map"
 FRAME_ID_CAMERA = "camera_color_optical_frame"
 
-#: Adaptation strategies in report order (shared/CONTRACT.md section 4).
+#: Adaptation strategies in report order (docs/CONTRACT.md section 4).
 STRATEGIES: tuple[str, ...] = ("pt", "mc", "ir_g", "ir_i", "ir_gi")

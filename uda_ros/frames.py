@@ -38,7 +38,7 @@ class CameraIntrinsics:
 
 @dataclass
 class Frame:
-    """One camera frame: every message of it carries the same stamp (shared/CONTRACT.md section 1).
+    """One camera frame: every message of it carries the same stamp (docs/CONTRACT.md section 1).
 
     depth is float32 metres with 0 where there is no measurement (NaN/inf are mapped to 0 on read);
     pose is T_world_camera (4x4, optical frame, x right, y down, z forward) or None when invalid.

@@ -1,4 +1,4 @@
-"""`uda-ros`: the one command-line entry point (shared/CONTRACT.md section 3).
+"""`uda-ros`: the one command-line entry point (docs/CONTRACT.md section 3).
 
 Each subcommand lives in its own module `uda_ros.cli.<name>` exposing HELP, add_arguments(parser)
 and run(args) -> int. Modules import their heavy dependencies (torch, open3d) inside run(), so

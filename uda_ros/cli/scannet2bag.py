@@ -1,4 +1,4 @@
-"""`uda-ros scannet2bag`: convert a ScanNet scene into a sensor bag (shared/CONTRACT.md section 3).
+"""`uda-ros scannet2bag`: convert a ScanNet scene into a sensor bag (docs/CONTRACT.md section 3).
 
     uda-ros scannet2bag --sens X.sens --labels X_2d-label-filt.zip --label-map scannetv2-labels.combined.tsv
                         --out BAGDIR [--size 320x240] [--every N] [--keep-current]

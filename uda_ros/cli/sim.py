@@ -1,4 +1,4 @@
-"""`uda-ros sim`: write a simulated ScanNet-like scan as a sensor bag (shared/CONTRACT.md section 3).
+"""`uda-ros sim`: write a simulated ScanNet-like scan as a sensor bag (docs/CONTRACT.md section 3).
 
     uda-ros sim --domain {source,target} --seed N [--frames N] [--sequences N] --out BAGDIR
                 [--pose-noise METRES DEGREES] [--pose-dropout F] [--scannet-layout] [--size WxH]

@@ -1,4 +1,4 @@
-"""mIoU exactly as shared/CONTRACT.md section 4 defines it.
+"""mIoU exactly as docs/CONTRACT.md section 4 defines it.
 
 Per-class IoU over pixels whose ground truth is 1..40, averaged over the classes that occur in
 the ground truth of the evaluated frames; in percent. Accumulated as a confusion matrix so that

@@ -1,4 +1,4 @@
-"""RUNDIR/report.json and report.md (shared/CONTRACT.md section 4)."""
+"""RUNDIR/report.json and report.md (docs/CONTRACT.md section 4)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Exact-stamp synchronisation of several topics with bounded buffers (message_filters' ExactTime, in core).
 
-Every message of one camera frame carries the same header.stamp (shared/CONTRACT.md section 1),
+Every message of one camera frame carries the same header.stamp (docs/CONTRACT.md section 1),
 and each topic is published in stamp order. So once every required topic has delivered stamp s,
 no incomplete stamp older than s can ever complete: those are discarded ("superseded"), not kept
 until they fall out of the buffer.

@@ -1,4 +1,4 @@
-"""Stream Frames out of a rosbag2 sensor bag (shared/CONTRACT.md section 1).
+"""Stream Frames out of a rosbag2 sensor bag (docs/CONTRACT.md section 1).
 
 Messages of one frame share header.stamp exactly. A recorded bag stores messages in receive
 order, so the parts of one frame can be interleaved with the next frame's: the reader keeps a
@@ -228,7 +228,7 @@ def _check_size(topic: str, shape: tuple[int, ...], width: int, height: int, col
 
 
 def _check_ids(topic: str, labels, stamp: int) -> None:
-    """Label images hold NYU40 ids 0..40 (shared/CONTRACT.md section 1); anything else is named, with its frame."""
+    """Label images hold NYU40 ids 0..40 (docs/CONTRACT.md section 1); anything else is named, with its frame."""
     if labels.size and int(labels.max()) >= NUM_CLASSES:
         bad = sorted({int(v) for v in labels[labels >= NUM_CLASSES][:10_000]})
         raise InputError(f"{topic}: frame at {stamp} ns holds label id {bad[-1]} (NYU40 ids are 0..{NUM_CLASSES - 1}; "

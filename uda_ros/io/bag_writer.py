@@ -1,4 +1,4 @@
-"""Write Frames as a rosbag2 (MCAP) sensor bag in the contract layout (shared/CONTRACT.md section 1)."""
+"""Write Frames as a rosbag2 (MCAP) sensor bag in the contract layout (docs/CONTRACT.md section 1)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""numpy <-> ROS 2 Jazzy message conversion for the sensor-bag topics (shared/CONTRACT.md section 1).
+"""numpy <-> ROS 2 Jazzy message conversion for the sensor-bag topics (docs/CONTRACT.md section 1).
 
 Messages are the rosbags typestore dataclasses, so the same code serves bag files and (through
 rosbags' CDR serialisation) anything else that speaks ROS 2 wire format. Every decoder checks what

@@ -1,4 +1,4 @@
-"""ScanNet scene -> sensor bag (the `uda-ros scannet2bag` conversion, shared/CONTRACT.md section 3).
+"""ScanNet scene -> sensor bag (the `uda-ros scannet2bag` conversion, docs/CONTRACT.md section 3).
 
 Two inputs: a raw scene (.sens + <scene>_2d-label-filt.zip + scannetv2-labels.combined.tsv), or a
 scene folder exported by ScanNet's reader.py (color/, depth/, pose/, intrinsic/, label-filt/).

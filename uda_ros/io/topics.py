@@ -1,4 +1,4 @@
-"""Topic names of a sensor bag; the defaults are the contract topics (shared/CONTRACT.md section 1)."""
+"""Topic names of a sensor bag; the defaults are the contract topics (docs/CONTRACT.md section 1)."""
 
 from __future__ import annotations
 

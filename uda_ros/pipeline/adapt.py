@@ -1,4 +1,4 @@
-"""`uda-ros adapt`: the whole method offline on one bag (shared/CONTRACT.md sections 3-4).
+"""`uda-ros adapt`: the whole method offline on one bag (docs/CONTRACT.md sections 3-4).
 
 Pass 1 streams the adapt frames: the network (or a label topic) gives Y*, which is fused with
 depth and pose into the semantic TSDF. Pass 2 streams them again: Y^MC is rendered from the

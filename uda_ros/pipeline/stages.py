@@ -194,7 +194,7 @@ def hit_fraction(hits: list[np.ndarray], gts: list[np.ndarray | None]) -> float:
 
 def write_run_report(out: Path, report: dict, *, images: list[np.ndarray], label_sets: Mapping[str, list[np.ndarray]],
                      gts: list[np.ndarray | None], evaluation: Evaluation, figure_rows: int = 4) -> Path:
-    """report.json, report.md and the figures beside them (shared/CONTRACT.md section 4); returns report.json.
+    """report.json, report.md and the figures beside them (docs/CONTRACT.md section 4); returns report.json.
 
     The arrays behind the label grids go to figure_rows.npz, from which `uda-ros table` composes
     one grid across scenes.

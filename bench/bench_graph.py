@@ -283,9 +283,9 @@ def bench(args: argparse.Namespace, frames: list, model: Path, tmp: Path, *, fox
         cam.play([messages(f, s) for f, s in zip(frames, stamps, strict=True)], stamps, rate)
         cam.drain(stamps)
         times = sorted(cam.predicted[s] for s in stamps if s in cam.predicted)
-        gaps = [b - a for a, b in zip(times, times[1:])]
+        gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
         swapped = "swapped in" in (tmp / "segmentation_node.log").read_text()
-        near = [g for a, g in zip(times, gaps) if swap_at and abs(a - swap_at["t"]) < 3.0]
+        near = [g for a, g in zip(times, gaps, strict=False) if swap_at and abs(a - swap_at["t"]) < 3.0]
         print(f"\nhighest sustained input rate: {sustained if sustained else '< ' + str(rates[0])} Hz "
               f"(tried {', '.join(f'{r:g}' for r in rates)})")
         print(f"hot swap at {rate:g} Hz: {'swapped' if swapped else 'NOT swapped'}; largest prediction gap within 3 s "

@@ -30,7 +30,7 @@ def parse_variant(text: str) -> tuple[str, dict, dict]:
     overrides: tuple[dict, dict] = ({}, {})
     for item in filter(None, spec.split(",")):
         key, _, value = item.partition("=")
-        for defaults, target in zip((GeometricConfig(), RefineConfig()), overrides):
+        for defaults, target in zip((GeometricConfig(), RefineConfig()), overrides, strict=True):
             if hasattr(defaults, key):
                 target[key] = type(getattr(defaults, key))(value)
                 break
@@ -56,7 +56,7 @@ def room(bag: str, variants: list[tuple[str, dict, dict]], adapt_fraction: float
     predictor = Predictor(load_checkpoint(default_checkpoint_path())[0])
     tsdf = SemanticTSDF(MapConfig())
     sets = {"Y*": [predictor.predict(f.rgb) for f in frames]}
-    for f, y in zip(frames, sets["Y*"]):
+    for f, y in zip(frames, sets["Y*"], strict=True):
         tsdf.integrate_frame(f, y)
     renderer = LabelRenderer(tsdf)
     sets["Y^MC"] = [renderer.render(f.intrinsics, f.pose).labels for f in frames]
@@ -64,7 +64,7 @@ def room(bag: str, variants: list[tuple[str, dict, dict]], adapt_fraction: float
         refiners = make_refiners(("ir_g", "ir_i"), "geometric", segmenter_options=seg_overrides,
                                  refine=RefineConfig(**refine_overrides))
         grid, informed = [], []
-        for f, y_mc in zip(frames, sets["Y^MC"]):  # both strategies of a frame share its over-segmentation
+        for f, y_mc in zip(frames, sets["Y^MC"], strict=True):  # both strategies of a frame share its over-segmentation
             grid.append(refiners["ir_g"](f, y_mc))
             informed.append(refiners["ir_i"](f, y_mc))
         sets[f"{name} grid"], sets[f"{name} informed"] = grid, informed

@@ -162,7 +162,7 @@ def write_exported(root: Path, scene: Scene, *, labels_as_nyu40: dict[int, int] 
         lut = np.zeros(65536, np.uint16)
         for raw, nyu in labels_as_nyu40.items():
             lut[raw] = nyu
-    for i, (rgb, depth, pose, lab) in enumerate(zip(scene.colors, scene.depths, scene.poses, scene.labels)):
+    for i, (rgb, depth, pose, lab) in enumerate(zip(scene.colors, scene.depths, scene.poses, scene.labels, strict=True)):
         cv2.imwrite(str(root / "color" / f"{i}.jpg"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         cv2.imwrite(str(root / "depth" / f"{i}.png"), depth)
         np.savetxt(root / "pose" / f"{i}.txt", pose, fmt="%f")

@@ -28,7 +28,7 @@ def test_streaming_equals_batch_and_per_class_names():
     gts = [rng.integers(0, 41, (8, 8), dtype=np.uint8) for _ in range(3)]
     preds = [rng.integers(0, 41, (8, 8), dtype=np.uint8) for _ in range(3)]
     cm = ConfusionMatrix()
-    for p, g in zip(preds, gts):
+    for p, g in zip(preds, gts, strict=True):
         cm.update(p, g)
     big = ConfusionMatrix()
     big.update(np.concatenate(preds), np.concatenate(gts))

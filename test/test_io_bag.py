@@ -98,7 +98,7 @@ def test_round_trip(tmp_path, color_format, depth_encoding):
     assert len(reader) == 5 and reader.has_semantic_gt and reader.has_instance_gt
     got = list(reader)
     assert len(got) == 5
-    for g, w in zip(got, frames):
+    for g, w in zip(got, frames, strict=True):
         assert_same_frame(g, w, exact_color=color_format != "jpeg")
         np.testing.assert_array_equal(g.semantic_gt, w.semantic_gt)
         np.testing.assert_array_equal(g.instance_gt, w.instance_gt)
@@ -173,7 +173,7 @@ def test_interleaved_recorded_order(tmp_path):
     """Parts of a frame arrive after parts of the next one; log times are receive times, not stamps."""
     frames = [make_frame(i) for i in range(6)]
     messages = []
-    for i, f in enumerate(frames):
+    for f in frames:
         for j, (topic, msg) in enumerate(frame_messages(f)):
             # colour on time, depth ~1.5 frames late, camera_info and pose 2.5 frames late
             delay = {T.color: 0, T.depth: int(1.5 * DT), T.camera_info: int(2.5 * DT), T.pose: int(2.5 * DT)}[topic]
@@ -181,7 +181,7 @@ def test_interleaved_recorded_order(tmp_path):
     messages.sort(key=lambda m: m[2])
     got = list(BagReader(write_raw(tmp_path / "bag", messages)))
     assert len(got) == 6
-    for g, w in zip(got, frames):
+    for g, w in zip(got, frames, strict=True):
         assert_same_frame(g, w)
 
 

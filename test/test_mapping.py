@@ -444,7 +444,7 @@ def test_fill_nearest_labels_every_pixel_from_its_nearest_hit(partial_map, frame
         same = dense.labels[holes] == plain.labels[iy[holes], ix[holes]]
         assert same.mean() > 0.95  # the rest lie where two classes' hits are about equally near
         ys, xs = np.nonzero(holes & (dense.labels != plain.labels[iy, ix]))
-        for y, x in zip(ys[::20], xs[::20]):
+        for y, x in zip(ys[::20], xs[::20], strict=True):
             cand = np.argwhere(dense.hit & (plain.labels == dense.labels[y, x]))
             assert np.min(np.hypot(cand[:, 0] - y, cand[:, 1] - x)) <= dist[y, x] * 1.09 + 1.0
     assert holes_seen > 10_000

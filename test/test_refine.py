@@ -110,7 +110,7 @@ def test_informed_prompts_keep_components_above_the_area_threshold():
     assert sorted(p.classes.tolist()) == [3, 3]
     boxes = sorted(map(tuple, p.boxes.tolist()))
     assert boxes == [(10, 10, 19, 15), (10, 70, 19, 79)]
-    for pt, cid in zip(p.points, p.component_ids):
+    for pt, cid in zip(p.points, p.component_ids, strict=True):
         u, v = np.rint(pt).astype(int)
         assert p.components[v, u] == cid
     # Components under the threshold are absent from the component image.
@@ -233,7 +233,7 @@ def test_geometric_box_prompt_covers_the_whole_instance(scene):
     prompts = informed_prompts(inst.astype(np.uint8), 0.001)  # instance ids as labels: one prompt each
     masks = seg.segment(rgb, prompts, depth=depth, intrinsics=INTRINSICS)
     assert masks.shape == (len(prompts),) + sem.shape
-    for cid, mask in zip(prompts.classes, masks):
+    for cid, mask in zip(prompts.classes, masks, strict=True):
         truth = inst == cid
         precision = (mask & truth).sum() / max(mask.sum(), 1)
         recall = (mask & truth).sum() / truth.sum()

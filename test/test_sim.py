@@ -101,7 +101,7 @@ def test_room_types_cover_many_classes_and_one_class_per_instance():
         assert scene.room.room_type == ROOM_TYPES[seed]
         mesh = scene.mesh
         # Instance -> exactly one class, in the mesh and in the rendered labels.
-        pairs = set(zip(mesh.part_instance.tolist(), mesh.part_class.tolist()))
+        pairs = set(zip(mesh.part_instance.tolist(), mesh.part_class.tolist(), strict=True))
         assert len(pairs) == len(set(mesh.part_instance.tolist()))
         walls = {i for i, c in pairs if c == NYU40_ID["wall"]}
         assert len(walls) == 4  # every wall its own instance
@@ -174,7 +174,7 @@ def test_pose_noise_moves_published_poses_only():
     clean = list(iter_frames(base))
     noisy = list(iter_frames(SimConfig(domain="source", seed=0, frames=3, width=32, height=24,
                                        pose_noise_m=0.05, pose_noise_deg=2.0)))
-    for a, b in zip(clean, noisy):
+    for a, b in zip(clean, noisy, strict=True):
         assert np.array_equal(a.semantic_gt, b.semantic_gt)  # rendered from the true pose
         assert 0 < np.linalg.norm(a.pose[:3, 3] - b.pose[:3, 3]) < 0.5
         R = b.pose[:3, :3]

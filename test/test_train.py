@@ -56,7 +56,7 @@ def _frames(n: int, seed: int = 0, with_gt: bool = True) -> list[Frame]:
     images, labels = _toy_set(n, seed)
     return [
         Frame(i, img, np.zeros((H, W), np.float32), intr, semantic_gt=lbl if with_gt else None)
-        for i, (img, lbl) in enumerate(zip(images, labels))
+        for i, (img, lbl) in enumerate(zip(images, labels, strict=True))
     ]
 
 
@@ -189,9 +189,9 @@ def test_frozen_batchnorm_keeps_running_statistics_but_learns(freeze):
     before_weights = [p.detach().clone() for p in model.parameters()]
     cfg = TrainConfig(lr=1e-3, epochs=1, batch_size=2, freeze_batchnorm=freeze)
     train(model, ds, cfg, progress=False, log=lambda s: None)
-    unchanged = [torch.equal(a, b) for a, b in zip(before_stats, _batchnorm_stats(model))]
+    unchanged = [torch.equal(a, b) for a, b in zip(before_stats, _batchnorm_stats(model), strict=True)]
     assert all(unchanged) if freeze else not any(unchanged)
-    assert any(not torch.equal(a, b) for a, b in zip(before_weights, model.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(before_weights, model.parameters(), strict=True))
     assert not model.training
 
 

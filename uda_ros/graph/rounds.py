@@ -221,7 +221,7 @@ class Round:
             keyframes, unposed = data["keyframes"], data.get("unposed") or []
             if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in (*keyframes, *unposed)):
                 raise ValueError("keyframes and unposed must be stamps (integers >= 0)")
-            if any(b <= a for a, b in zip(keyframes, keyframes[1:])):
+            if any(b <= a for a, b in zip(keyframes, keyframes[1:], strict=False)):
                 raise ValueError("keyframe stamps must increase")
             if data["index"] < 0 or (data.get("voxel_size") is not None and not data["voxel_size"] > 0):
                 raise ValueError("index must be >= 0 and voxel_size > 0")
@@ -454,7 +454,7 @@ def run_round(rnd: Round, frames: FrameStore, labels: FrameStore, test: FrameSto
     report["frames"] = {"adapt": len(rnd.keyframes), "test": evaluation.frames, "integrated": rnd.map_frames_integrated,
                         "scored": len(stamps) if scored else 0}
     hits = []
-    for s, gt, rgb in zip(stamps, gts, images):
+    for s, gt, rgb in zip(stamps, gts, images, strict=True):
         hit = labels.get(s, MC_HIT) if labels.has(s, MC_HIT) else None
         if hit is not None and hit.shape != rgb.shape[:2]:
             log(f"round {rnd.index}: keyframe {s} ns: hit mask is {hit.shape}, its colour image {rgb.shape[:2]}; "

@@ -148,7 +148,7 @@ class BagPlayerNode(Node):
         missing = []
         with self._acked:
             for topic in topics:
-                if not self._acked.wait_for(lambda: stamp in self._acks[topic] or self._stop.is_set(),
+                if not self._acked.wait_for(lambda topic=topic: stamp in self._acks[topic] or self._stop.is_set(),
                                             max(0.0, deadline - time.monotonic())):
                     self.ack_timeouts += 1
                     missing.append(topic)

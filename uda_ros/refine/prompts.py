@@ -110,7 +110,7 @@ def _interior_points(comp: np.ndarray, ids: np.ndarray, centroids: np.ndarray) -
     border[:-1, :] |= comp[1:, :] != comp[:-1, :]
     dist = ndimage.distance_transform_edt(~border)
     out = np.empty_like(centroids)
-    for i, (k, (cu, cv)) in enumerate(zip(ids, centroids)):
+    for i, (k, (cu, cv)) in enumerate(zip(ids, centroids, strict=True)):
         v, u = np.nonzero(comp == k)
         d = dist[v, u]
         inner = d >= 0.5 * d.max()

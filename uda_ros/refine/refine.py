@@ -87,7 +87,7 @@ def refine_labels(
     major, support, labelled = mask_votes(y_mc, masks[idx])
     area = masks[idx].reshape(idx.size, -1).sum(axis=1)
     use = (labelled > 0) & (support >= min_majority * labelled) & (labelled >= min_labelled * area)
-    for i, cls in zip(idx[use], major[use]):
+    for i, cls in zip(idx[use], major[use], strict=True):
         out[masks[i]] = cls
     return out
 

@@ -95,7 +95,7 @@ def depth_measurement(z: np.ndarray, cos_incidence: np.ndarray, transparent: np.
     if n_blobs:
         yy, xx = np.mgrid[0:h, 0:w]
         for cy, cx, r in zip(rng.integers(0, h, n_blobs), rng.integers(0, w, n_blobs),
-                             rng.uniform(1.0, 3.5, n_blobs) * w / 320.0):
+                             rng.uniform(1.0, 3.5, n_blobs) * w / 320.0, strict=True):
             k = int(np.ceil(r))
             y0, y1, x0, x1 = max(0, cy - k), min(h, cy + k + 1), max(0, cx - k), min(w, cx + k + 1)
             hole[y0:y1, x0:x1] |= (yy[y0:y1, x0:x1] - cy) ** 2 + (xx[y0:y1, x0:x1] - cx) ** 2 <= r * r

@@ -134,4 +134,4 @@ def published_poses(poses: np.ndarray, cfg: SimConfig, rng: np.random.Generator)
         out[:, :3, :3] = _axis_angle(axis, angle) @ out[:, :3, :3]
     dropped = np.zeros(n, dtype=bool)
     dropped[rng.permutation(n)[: round(cfg.pose_dropout * n)]] = True
-    return [None if d else T for d, T in zip(dropped, out)]
+    return [None if d else T for d, T in zip(dropped, out, strict=True)]

@@ -23,7 +23,7 @@ class LabeledImages(Dataset):
     def __init__(self, images: Sequence[np.ndarray], labels: Sequence[np.ndarray], transform: Callable | None = None):
         if len(images) != len(labels):
             raise ValueError(f"{len(images)} images but {len(labels)} label images")
-        for i, (img, lbl) in enumerate(zip(images, labels)):
+        for i, (img, lbl) in enumerate(zip(images, labels, strict=True)):
             if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
                 raise ValueError(f"image {i}: expected uint8 (H, W, 3), got {img.dtype} {img.shape}")
             if lbl.shape != img.shape[:2] or lbl.dtype != np.uint8:

@@ -130,7 +130,7 @@ def _resume(model, optimizer, path: Path, model_name: str, cfg: TrainConfig, log
 def train(
     model: nn.Module,
     dataset: Dataset,
-    cfg: TrainConfig = TrainConfig(),
+    cfg: TrainConfig | None = None,
     *,
     device: str | torch.device = "cpu",
     progress: bool = True,
@@ -147,6 +147,7 @@ def train(
     defaults to `model.model_name` (set by build_model). on_batch(images) is called after every
     optimiser step (progress of a caller that shows its own). The model is left in eval mode.
     """
+    cfg = cfg or TrainConfig()
     if len(dataset) < 2:
         raise InputError(f"training needs at least 2 labelled images, got {len(dataset)}")
     device = torch.device(device)

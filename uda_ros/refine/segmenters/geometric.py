@@ -117,7 +117,7 @@ class GeometricSegmenter:
         if prompts.boxes is None:
             return lab[None, :, :] == seeds[:, None, None]
         masks = np.empty((len(prompts), h, w), dtype=bool)
-        for i, (seed, box) in enumerate(zip(seeds, prompts.boxes)):
+        for i, (seed, box) in enumerate(zip(seeds, prompts.boxes, strict=True)):
             masks[i] = self._box_mask(regions, int(seed), box)
         return masks
 

@@ -158,7 +158,7 @@ done
 if [ "$QUIET" = 0 ] && [ -f "$RUN/report.json" ]; then
   for _ in 1 2 3 4 5 6 7 8 9 10; do
     round="$("$ROOT/.venv/bin/python" -m uda_ros.graph.progress "$RUN" 2>/dev/null | sed -n 2p)" || true
-    if [ -n "$round" ] && [ "$round" != "$last_round" ]; then echo "[run_graph] $round"; break; fi
+    if [ -n "$round" ] && [ "$round" != "$last_round" ]; then echo "[run_graph] $round"; last_round="$round"; break; fi
     sleep 0.5
   done
 fi

@@ -132,7 +132,7 @@ def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp
     assert status, stdout
     for stage in ("played", "segmented", "integrated", "keyframes", "rendered", "refined", "trainer:"):
         assert any(stage in line for line in status), (stage, stdout)
-    assert any(line.startswith("[run_graph] round 0 done") for line in stdout.splitlines()), stdout
+    assert sum(line.startswith("[run_graph] round 0 done") for line in stdout.splitlines()) == 1, stdout
     report = json.loads((run / "report.json").read_text())
     assert report["frames"]["scored"] == report["frames"]["adapt"] > 0 and 0 < report["coverage"]["mc_hit"] <= 1
     # The report names the refine node's segmenter and times every stage, as `uda-ros adapt`'s does.

@@ -66,11 +66,10 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
     kwargs = {"checkpoint": sam_checkpoint, "device": device} if segmenter == "sam" else {}
     kwargs.update(segmenter_options or {})
     seg = make_segmenter(segmenter, **kwargs)
-    rcfg = refine
     fns = {"grid": refine_grid, "informed": refine_informed}
 
     def bind(fn) -> RefineFn:
-        return lambda frame, y_mc: fn(frame.rgb, y_mc, seg, rcfg, depth=frame.depth,
+        return lambda frame, y_mc: fn(frame.rgb, y_mc, seg, refine, depth=frame.depth,
                                       intrinsics=frame.intrinsics, instance_gt=frame.instance_gt)
 
     return {n: bind(fns[REFINED_SETS[n]]) for n in sets}

@@ -4,11 +4,13 @@
 #
 #   scripts/building_eval.sh [--seed 200] [--rooms 4] [--frames 400] [--rounds-every 80] [--replay 100]
 #                            [--epochs 10] [--strategies pt,mc,ir_gi] [--runs "previous replay0 cumulative offline"]
-#                            [--out docs/results/building]
+#                            [--source-replay 0] [--out docs/results/building]
 #
 # Runs (each into runs/building/<seed>/<run>, skipped when its report.json is newer than the bags):
 #   previous   continual rounds: each fine-tunes the round before's models on its new keyframes + the replay memory
-#   replay0    the same without the replay memory (--replay 0)
+#   replay0    the same without the replay memory (--replay 0) and without source rehearsal
+# --source-replay K: the previous and cumulative rounds also fine-tune on K labelled source-domain frames
+#   (run_graph.sh --source-replay), against forgetting.
 #   cumulative each round from the source model on every keyframe so far
 #   offline    `uda-ros adapt` once on the whole walk (the paper's protocol)
 # The graph runs play the walk in lockstep with the rounds (bag_player_node pause_for_rounds): a round never
@@ -19,7 +21,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"
 UDA="$ROOT/.venv/bin/uda-ros"
-SEED=200 ROOMS=4 FRAMES=400 EVERY=80 REPLAY=100 EPOCHS=10 STRATEGIES=pt,mc,ir_gi
+SEED=200 ROOMS=4 FRAMES=400 EVERY=80 REPLAY=100 EPOCHS=10 STRATEGIES=pt,mc,ir_gi SOURCE_REPLAY=0
 RUNS_WANTED="previous replay0 cumulative offline" OUT="$ROOT/docs/results/building"
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -31,6 +33,7 @@ while [ $# -gt 0 ]; do
     --epochs) EPOCHS="$2"; shift 2 ;;
     --strategies) STRATEGIES="$2"; shift 2 ;;
     --runs) RUNS_WANTED="$2"; shift 2 ;;
+    --source-replay) SOURCE_REPLAY="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
     *) echo "building_eval.sh: unknown option $1" >&2; exit 2 ;;
   esac
@@ -47,12 +50,12 @@ for run in $RUNS_WANTED; do
   echo "[building_eval] $run -> $dir"
   case "$run" in
     previous|replay0|cumulative)
-      replay="$REPLAY" continual=previous
-      [ "$run" != replay0 ] || replay=0
+      replay="$REPLAY" continual=previous rehearse="$SOURCE_REPLAY"
+      [ "$run" != replay0 ] || replay=0 rehearse=0
       [ "$run" != cumulative ] || continual=cumulative
       rm -rf "$dir"
       "$ROOT/scripts/run_graph.sh" "$BAGS/seq0" --test-bag "$BAGS/seq1" --rounds-every "$EVERY" --replay "$replay" \
-        --continual "$continual" --out "$dir" --quiet --timeout 36000 \
+        --continual "$continual" --source-replay "$rehearse" --out "$dir" --quiet --timeout 36000 \
         -p "trainer_node:strategies:=[$STRATEGIES]" -p "trainer_node:strategy:=$deployed" \
         -p "trainer_node:epochs:=$EPOCHS" -p bag_player_node:pause_for_rounds:=true \
         -p bag_player_node:test_rate:=0.0 ;;
@@ -62,5 +65,5 @@ for run in $RUNS_WANTED; do
   esac
 done
 "$ROOT/.venv/bin/python" "$ROOT/scripts/building_table.py" "$RUNS" --out "$OUT/$SEED" \
-  --command "scripts/building_eval.sh --seed $SEED --rooms $ROOMS --frames $FRAMES --rounds-every $EVERY --replay $REPLAY --epochs $EPOCHS --strategies $STRATEGIES"
+  --command "scripts/building_eval.sh --seed $SEED --rooms $ROOMS --frames $FRAMES --rounds-every $EVERY --replay $REPLAY --epochs $EPOCHS --strategies $STRATEGIES --source-replay $SOURCE_REPLAY"
 echo "[building_eval] $OUT/$SEED/README.md"

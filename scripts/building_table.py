@@ -51,13 +51,16 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["Made with:", "", f"    {args.command}", ""]
     head = [s.upper() for s in strategies] + [f"source {s.upper()}" for s in strategies]
     lines += ["## After the last round (mIoU %: the second walk, every room seen; and source-domain frames)", "",
-              "| run | rounds | " + " | ".join(head) + " | train s |", "|---|---:|" + "---:|" * (len(head) + 1)]
+              "| run | rounds | source frames rehearsed | " + " | ".join(head) + " | train s |",
+              "|---|---:|---:|" + "---:|" * (len(head) + 1)]
     for name, report in reports.items():
         last = (report.get("rounds") or [{}])[-1]
         source = last.get("miou", {}).get("source", {})
         train = sum(r["train_s"] for r in report["rounds"]) if report.get("rounds") else report["timing_s"]["train"]
         cells = [fmt(report["adapted"].get(s)) for s in strategies] + [fmt(source.get(s)) for s in strategies]
-        lines.append(f"| {RUNS[name]} | {len(report.get('rounds') or [1])} | " + " | ".join(cells) + f" | {train:.0f} |")
+        rehearsed = report.get("config", {}).get("source_replay", 0)
+        lines.append(f"| {RUNS[name]} | {len(report.get('rounds') or [1])} | {rehearsed} | " + " | ".join(cells)
+                     + f" | {train:.0f} |")
     lines += [""]
     if "offline" in reports and "ir_gi" in strategies:
         off = reports["offline"]["adapted"]["ir_gi"]

@@ -3,6 +3,7 @@
 # are done; leaves RUNDIR/report.json + report.md as `uda-ros adapt` does.
 #
 #   scripts/run_graph.sh BAG [--test-bag BAG2] [--rounds-every N [--replay M] [--continual previous|cumulative]]
+#                            [--source-replay K]
 #                            [--record OUTBAG [--record-compression zstd]] [--config FILE] [--name NAME]
 #                            [--out RUNDIR] [--timeout SECONDS] [--resume] [--quiet] [--foxglove [PORT]] [--pose-relay]
 #                            [--nodes all|trainer|robot|NODE,...] [--domain ID] [--discovery RANGE] [--peers ADDRESSES]
@@ -14,6 +15,8 @@
 #   (--replay, default 100; 0: none); --continual cumulative: each from the source model on every keyframe. Every
 #   round's models are scored on BAG2 read from disk (rooms seen / not yet entered) and on 20 source-domain frames
 #   (RUNDIR/source_test, forgetting): report.json "rounds" and rounds.png (docs/ROBOT.md).
+# --source-replay K: every round also fine-tunes on K labelled source-domain frames, picked evenly from 5 rooms the
+#   default model was trained on (one of each type, written into RUNDIR/source_replay); against forgetting.
 # RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
 # --record-compression zstd: the recording's MCAP chunks zstd-compressed (Foxglove, rosbags and the mcap reader open it).
 # --foxglove: also serve the graph to Foxglove on ws://127.0.0.1:PORT (default 8765; layout config/foxglove_layout.json).
@@ -35,11 +38,11 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,34p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '2,37p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_graph: error: $*" >&2; exit 2; }
 
 ALL_NODES="segmentation_node mapping_node render_node refine_node trainer_node bag_recorder_node pose_relay_node foxglove_bridge_node bag_player_node"
-BAG="" TEST_BAG="" ROUNDS_EVERY="" REPLAY="" CONTINUAL="" RECORD="" RECORD_COMPRESSION="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0 FOXGLOVE="" POSE_RELAY=0
+BAG="" TEST_BAG="" ROUNDS_EVERY="" REPLAY="" CONTINUAL="" SOURCE_REPLAY=0 RECORD="" RECORD_COMPRESSION="" CONFIG="$ROOT/config/uda_ros.yaml" NAME="" OUT="" TIMEOUT=7200 RESUME=0 QUIET=0 FOXGLOVE="" POSE_RELAY=0
 SELECT=all DOMAIN="" DISCOVERY="" PEERS=""
 declare -A EXTRA=()
 while [ $# -gt 0 ]; do
@@ -48,6 +51,7 @@ while [ $# -gt 0 ]; do
     --rounds-every) ROUNDS_EVERY="${2:?--rounds-every needs N}"; shift 2 ;;
     --replay) REPLAY="${2:?--replay needs M}"; shift 2 ;;
     --continual) CONTINUAL="${2:?--continual needs previous or cumulative}"; shift 2 ;;
+    --source-replay) SOURCE_REPLAY="${2:?--source-replay needs K}"; shift 2 ;;
     --record) RECORD="${2:?--record needs OUTBAG}"; shift 2 ;;
     --record-compression) RECORD_COMPRESSION="${2:?--record-compression needs none or zstd}"; shift 2 ;;
     --config) CONFIG="${2:?--config needs FILE}"; shift 2 ;;
@@ -156,6 +160,19 @@ if [ -n "$ROUNDS_EVERY" ]; then  # before the user's -p, which come later on the
     fi
     EXTRA[trainer_node]="$trainer"$'\n'"source_test_bag:=$RUN/source_test${EXTRA[trainer_node]:-}"
   fi
+fi
+if [ "$SOURCE_REPLAY" != 0 ] && has trainer_node; then
+  [[ "$SOURCE_REPLAY" =~ ^[0-9]+$ ]] || die "--source-replay needs a frame count, got '$SOURCE_REPLAY'"
+  # Three times the frames picked, so that those picked are 0.3 s apart along each walk (as pre-training samples).
+  per_room=$(( (SOURCE_REPLAY + 4) / 5 * 3 )) replay_bags=()
+  for seed in $("$ROOT/.venv/bin/python" -c 'from uda_ros.sim.seeds import SOURCE_TRAIN_SEEDS as s; print(*s[:5])'); do
+    bag="$RUN/source_replay/seed$seed"
+    "$ROOT/.venv/bin/uda-ros" sim --domain source --seed "$seed" --frames "$per_room" --out "$bag" --keep-current \
+      >/dev/null 2>&1 || die "could not write the source-domain rehearsal frames $bag"
+    replay_bags+=("$bag")
+  done
+  list="$(IFS=,; echo "${replay_bags[*]}")"
+  EXTRA[trainer_node]="source_replay:=$SOURCE_REPLAY"$'\n'"source_replay_bags:=[$list]${EXTRA[trainer_node]:-}"
 fi
 rm -f "$RUN/report.json" "$RUN/report.md" "$RUN/failed.json"
 rm -rf "$RUN/status"

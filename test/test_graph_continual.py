@@ -35,7 +35,8 @@ def test_three_continual_rounds_over_a_two_room_building(tmp_path, building, bri
               "trainer_node:train_workers:=1", "refine_node:label_sets:=[ir_g]", "bag_player_node:rate:=0.2",
               "bag_player_node:test_rate:=0.0", "bag_player_node:pause_for_rounds:=true"]
     run, rec, out = run_graph_sh(tmp_path, walk, params, timeout=900,
-                                 options=("--test-bag", str(second), "--rounds-every", "7", "--replay", "4"))
+                                 options=("--test-bag", str(second), "--rounds-every", "7", "--replay", "4",
+                                          "--source-replay", "5"))
 
     report = json.loads((run / "report.json").read_text())
     rounds = report["rounds"]
@@ -53,11 +54,13 @@ def test_three_continual_rounds_over_a_two_room_building(tmp_path, building, bri
     assert len({r["miou"]["source"]["mc"] for r in rounds}) > 1
     # The last round's seen-rooms score is the report's adapted mIoU (every test frame is in a room seen by then).
     assert rounds[-1]["miou"]["seen"] == report["adapted"]
+    assert report["config"]["source_replay"] == 5  # one frame of each of 5 source training rooms, every round
     assert (run / "rounds.png").is_file() and "## Rounds" in (run / "report.md").read_text()
 
     trainer_log = (run / "logs" / "trainer_node.log").read_text()
     assert "round 1: continual, fine-tuning round 0's models of mc" in trainer_log
     assert "round 2: continual, fine-tuning round 1's models of mc" in trainer_log
+    assert "every round also fine-tunes on 5 labelled source-domain frames of 5 bags" in trainer_log
     assert not (run / "trainer" / "round_000" / "mc.pt").exists()  # pruned once round 2 was done
     assert (run / "trainer" / "round_001" / "mc.pt").exists()
     updates = [m.data for m in recorded(rec)["/uda/model/update"]]

@@ -115,6 +115,17 @@ def test_labeled_images_validate_and_concat_label_sets():
     assert torch.all(both[5][1] == 9) and not torch.all(both[4][1] == 9)
 
 
+def test_rehearsal_pairs_join_every_strategy_as_often_as_a_keyframe():
+    images, labels = _toy_set(3)
+    source = [(np.zeros((H * 2, W * 2, 3), np.uint8), np.full((H * 2, W * 2), 11, np.uint8))]
+    mc = strategy_dataset(images, {"mc": labels}, "mc", rehearsal=source)
+    both = strategy_dataset(images, {"ir_g": labels, "ir_i": labels}, "ir_gi", rehearsal=source)
+    assert len(mc) == 4 and len(both) == 8  # IR_GI: each keyframe twice, so the source frame twice too
+    mc.transform = LabeledImages(images, labels).transform
+    image, label = mc[3]
+    assert image.shape == (3, H, W) and torch.all(label == 11)  # resized to the keyframes' size, its own labels
+
+
 def test_labeled_arrays_skip_frames_without_ground_truth_and_resize():
     frames = _frames(3) + _frames(2, with_gt=False)
     images, labels = labeled_arrays(frames, size=(32, 24))
@@ -226,6 +237,21 @@ def test_strategies_trained_in_worker_processes_match_training_in_process():
         assert moved > 1e-3 and diff < 1e-2 * moved  # same run; thread count only reorders float sums
         assert not apart[strategy].training
     assert auto_workers(4, "cpu") == min(4, os.cpu_count()) and auto_workers(4, "cuda") == 1
+
+
+def test_rehearsal_reaches_the_worker_processes():
+    images, labels = _toy_set(6)
+    sets = {"mc": labels, "ir_g": labels[::-1]}
+    rehearsal = list(zip(*_toy_set(6, seed=5), strict=True))
+    source = _fresh_model().eval()
+    cfg = AdaptConfig(epochs=1, lr=1e-3)
+    run = lambda workers, strategies, pairs: finetune_strategies(  # noqa: E731
+        source, images, sets, strategies, cfg, workers=workers, rehearsal=pairs, log=lambda s: None,
+        progress=False)["mc"].state_dict()
+    here, apart, without = run(1, ("mc",), rehearsal), run(2, ("mc", "ir_g"), rehearsal), run(1, ("mc",), ())
+    floats = [k for k in here if here[k].is_floating_point()]
+    gap = max(float((here[k] - without[k]).abs().max()) for k in floats)
+    assert gap > 1e-4 and max(float((here[k] - apart[k]).abs().max()) for k in floats) < 1e-2 * gap
 
 
 # --- pre-training end to end (simulator replaced by toy frames) -----------------------------------

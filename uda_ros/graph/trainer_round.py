@@ -246,7 +246,8 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
                 stage_timing: Mapping[str, float] | None = None, log: Callable[[str], None] = print,
                 on_start: Callable[[Sequence[str], int], Callable[[str, int], None]] | None = None,
                 sequence: SequenceInfo = SequenceInfo(), test_bag: Path | None = None,
-                source_frames: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> TrainedRound:
+                source_frames: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> TrainedRound:
     """Runs one graph round with pipeline.round.run_round and writes its report into report_dir.
 
     Checkpoints go to the round's directory: one that exists is loaded instead of retrained, and an
@@ -264,8 +265,10 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
 
     t_round = time.perf_counter()
     stamps, data = gather_round(rnd, frames, record.labels(rnd.index), cfg, log)
+    data.rehearsal = list(rehearsal)
     strategies = cfg.round_strategies()
-    on_batch = on_start([s for s in strategies if s != "pt"], len(stamps)) if on_start is not None else None
+    on_batch = (on_start([s for s in strategies if s != "pt"], len(stamps) + len(rehearsal))
+                if on_start is not None else None)
     seen = rooms_seen(rnd, sequence)
     group = lambda room: None if room is None else "seen" if room in seen else "unseen"  # noqa: E731
     pairs, n_test = (bag_test_frames(test_bag, group) if test_bag is not None
@@ -275,7 +278,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
         data, pairs, n_test, source_model, cfg, strategies=strategies,
         frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated},
         config={**cfg.to_dict(), **config, "round": rnd.index, "final": rnd.final, "voxel_size": rnd.voxel_size,
-                "map_snapshot": rnd.map_snapshot, "continual": rnd.continual},
+                "map_snapshot": rnd.map_snapshot, "continual": rnd.continual, "source_replay": len(rehearsal)},
         stage_timing=stage_timing, started=t_round, checkpoint_dir=record.dir(rnd.index),
         checkpoint_meta={"round": rnd.index, "keyframes": len(stamps)},
         log=lambda text: log(f"round {rnd.index}: {text}"), on_batch=on_batch, progress=False,

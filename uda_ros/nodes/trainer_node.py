@@ -82,6 +82,10 @@ class TrainerNode(Node):
                                      "second walk; empty: the test frames received so far)")
         source_bag = p("source_test_bag", "", "source-domain bag every round's models are also scored on "
                                               "(forgetting; empty: none)")
+        source_replay = p("source_replay", 0, "labelled source-domain frames every round also fine-tunes on, against "
+                                              "forgetting (0: none; picked evenly from source_replay_bags)")
+        replay_bags = p("source_replay_bags", [], "bags of labelled source-domain frames (e.g. rooms the source "
+                                                 "model was trained on) to rehearse with")
         threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
@@ -96,6 +100,7 @@ class TrainerNode(Node):
         if self.test_bag is not None and not self.test_bag.exists():
             raise InputError(f"test_bag {test_bag}: no such bag")
         self.source_frames = self._source_frames(source_bag) if source_bag else []
+        self.rehearsal = self._rehearsal(replay_bags, source_replay)
         self.model_name = meta.get("model_name") or getattr(self.source_model, "model_name", None)
         self.state_dir = self.run_dir / "trainer"
         self.record = RoundRecord(self.state_dir)
@@ -146,6 +151,17 @@ class TrainerNode(Node):
             raise InputError(f"source_test_bag {bag}: no frame with ground truth to score on")
         self.get_logger().info(f"every round is also scored on {len(frames)} source-domain frames of {bag}")
         return frames
+
+    def _rehearsal(self, bags: list[str], count: int) -> list:
+        from uda_ros.train.rehearsal import rehearsal_frames
+
+        if count < 0:
+            raise InputError(f"source_replay must be >= 0, got {count}")
+        pairs = rehearsal_frames(bags, count)
+        if pairs:
+            self.get_logger().info(f"every round also fine-tunes on {len(pairs)} labelled source-domain frames of "
+                                   f"{len(bags)} bags (source_replay)")
+        return pairs
 
     # --- collecting ---------------------------------------------------------------------------------
 
@@ -285,7 +301,7 @@ class TrainerNode(Node):
                                  report_dir=self.run_dir if rnd.final else self.record.dir(rnd.index), config=config,
                                  stage_timing=stage_seconds(progress), log=self.get_logger().info,
                                  on_start=self._start_training, sequence=self.sequence, test_bag=self.test_bag,
-                                 source_frames=self.source_frames)
+                                 source_frames=self.source_frames, rehearsal=self.rehearsal)
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")

@@ -44,12 +44,12 @@ def _train_path(checkpoint_dir: Path | None, strategy: str) -> Path | None:
     return None if checkpoint_dir is None else Path(checkpoint_dir) / f"{strategy}.train.pt"
 
 
-def _init_worker(models, images, label_sets, cfg, threads, done, stop, messages, checkpoint_dir) -> None:
+def _init_worker(models, images, label_sets, rehearsal, cfg, threads, done, stop, messages, checkpoint_dir) -> None:
     import torch
 
     torch.set_num_threads(threads)
-    _WORKER.update(models=models, images=images, label_sets=label_sets, cfg=cfg, done=done, stop=stop,
-                   messages=messages, checkpoint_dir=checkpoint_dir)
+    _WORKER.update(models=models, images=images, label_sets=label_sets, rehearsal=rehearsal, cfg=cfg, done=done,
+                   stop=stop, messages=messages, checkpoint_dir=checkpoint_dir)
 
 
 def _train_in_worker(strategy: str) -> dict:
@@ -64,7 +64,8 @@ def _train_in_worker(strategy: str) -> dict:
 
     model = finetune(copy.deepcopy(w["models"][strategy]), w["images"], w["label_sets"], strategy, w["cfg"], progress=False,
                      checkpoint_path=_train_path(w["checkpoint_dir"], strategy),
-                     log=lambda msg: w["messages"].put(f"{strategy}: {msg}"), on_batch=on_batch)
+                     log=lambda msg: w["messages"].put(f"{strategy}: {msg}"), on_batch=on_batch,
+                     rehearsal=w["rehearsal"])
     return {k: v.cpu() for k, v in model.state_dict().items()}
 
 
@@ -73,9 +74,11 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
                         log: Callable[[str], None] = tqdm.write,
                         on_batch: Callable[[str, int], None] | None = None,
                         checkpoint_dir: Path | None = None, progress: bool = True,
-                        start_models: Mapping[str, object] | None = None) -> dict:
+                        start_models: Mapping[str, object] | None = None,
+                        rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> dict:
     """{strategy: fine-tuned copy of source_model, in eval mode} for every strategy but pt.
 
+    rehearsal: labelled source-domain (rgb, ground truth) pairs every strategy also trains on.
     start_models: {strategy: model} fine-tuned instead of source_model for those strategies (the
     graph's continual rounds carry each strategy's model on).
     workers: processes to train in (0 = auto_workers); 1 trains one strategy after the other here.
@@ -90,7 +93,7 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
     workers = min(workers or auto_workers(len(todo), cfg.device), len(todo))
     if workers <= 1:
         return {s: finetune(copy.deepcopy(start[s]), images, label_sets, s, cfg, log=log, progress=progress,
-                            checkpoint_path=_train_path(checkpoint_dir, s),
+                            checkpoint_path=_train_path(checkpoint_dir, s), rehearsal=rehearsal,
                             on_batch=None if on_batch is None else lambda n, s=s: on_batch(s, n))
                 for s in todo}
 
@@ -98,9 +101,9 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
     done, stop, messages = {s: ctx.Value("q", 0) for s in todo}, ctx.Value("b", 0), ctx.SimpleQueue()
     threads = max(1, (os.cpu_count() or 1) // workers)
     needed = {name for s in todo for name in TRAINING_LABELS[s]}
-    init = (start, images, {k: v for k, v in label_sets.items() if k in needed}, cfg, threads, done, stop,
-            messages, checkpoint_dir)
-    total = sum(images_trained(len(images), s, cfg) for s in todo)
+    init = (start, images, {k: v for k, v in label_sets.items() if k in needed}, list(rehearsal), cfg, threads, done,
+            stop, messages, checkpoint_dir)
+    total = sum(images_trained(len(images) + len(rehearsal), s, cfg) for s in todo)
     log(f"fine-tuning {', '.join(todo)} in {workers} processes of {threads} thread(s)")
     models = {}
     seen = dict.fromkeys(todo, 0)

@@ -44,6 +44,8 @@ class RoundData:
     hits: list[np.ndarray | None] = field(default_factory=list)
     #: Y^IR made with ground-truth instance masks (an upper bound, labelled as an oracle), or empty.
     oracle_sets: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    #: Labelled source-domain (rgb, ground truth) pairs every strategy also trains on (train/rehearsal.py).
+    rehearsal: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
     @property
     def scored(self) -> bool:
@@ -116,7 +118,7 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
             todo.remove(s)
     trained = finetune_strategies(source_model, data.images, data.label_sets, todo, cfg, workers=cfg.train_workers,
                                   log=log, on_batch=on_batch, checkpoint_dir=checkpoint_dir, progress=progress,
-                                  start_models=start_models)
+                                  start_models=start_models, rehearsal=data.rehearsal)
     models.update(trained)
     if checkpoint_dir is not None:
         for s, model in trained.items():

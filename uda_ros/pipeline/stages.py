@@ -7,7 +7,7 @@ are evaluated) lives here once.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,33 +48,40 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
 
 
 def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
-                     size: tuple[int, int] | None = None, input_norm: str = "imagenet"):
+                     size: tuple[int, int] | None = None, input_norm: str = "imagenet",
+                     rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()):
     """The training set of one strategy: each image once per label set it trains on, at `size`,
-    normalised as `input_norm` (the model's).
+    normalised as `input_norm` (the model's), and each rehearsal (rgb, ground truth) pair as often.
 
-    Interleaved so that IR_GI shows each image with both label sets within one epoch.
+    Interleaved so that IR_GI shows each image with both label sets within one epoch; rehearsal pairs
+    repeat per label set so that they are the same share of every strategy's steps.
     """
     from uda_ros.train.datasets import LabeledImages, resize_pair
     from uda_ros.train.transforms import train_transform
 
     sets = TRAINING_LABELS[strategy]
     pairs = [resize_pair(images[i], labels[s][i], size) for i in range(len(images)) for s in sets]
+    # Without a training size, source frames take the keyframes' size, so that they batch together.
+    rehearse_size = size or (tuple(images[0].shape[1::-1]) if images else None)
+    pairs += [resize_pair(rgb, gt, rehearse_size) for rgb, gt in rehearsal for _ in sets]
     return LabeledImages([x for x, _ in pairs], [y for _, y in pairs], train_transform(input_norm=input_norm))
 
 
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
              cfg: AdaptConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print,
-             on_batch=None):
+             on_batch=None, rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()):
     """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
 
     labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`. The
-    model keeps its class layout and input normalisation (models/registry.py).
+    model keeps its class layout and input normalisation (models/registry.py). rehearsal: labelled
+    source-domain (rgb, ground truth) pairs trained on beside them (train/rehearsal.py).
     """
     from uda_ros.models.registry import input_norm_of
     from uda_ros.train.trainer import TrainConfig, train
 
     # Fine-tune at the resolution the network was trained at, with its input normalisation.
-    dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None), input_norm_of(model))
+    dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None), input_norm_of(model),
+                               rehearsal)
     tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed,
                        freeze_batchnorm=cfg.freeze_batchnorm, loss=cfg.loss)
     train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log,

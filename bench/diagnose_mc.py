@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""Where Y^MC gains or loses against Y* on one walk: per room, per class, and whether the map's ray
+hits the surface the camera saw.
+
+    .venv/bin/python bench/diagnose_mc.py BAG [--voxel-size 0.05] [--every 1]
+
+Runs the offline pipeline's first two stages (Y* from the default model fused into the semantic TSDF,
+Y^MC rendered at every pose, as `uda-ros adapt`) and prints, for the frames of each room of a
+simulated building (sim.json "rooms"; one row for a single room): the mIoU of Y* and Y^MC, the
+share of pixels Y^MC fixes and breaks against Y*, and how the rendered depth of the map hits agrees
+with the frame's own depth (a hit more than 3 voxels in front of it, or behind it, is another
+surface than the one the camera saw: a label from the wrong surface). Then the classes with the
+largest loss. A development tool: run it on development bags only (uda_ros/sim/seeds.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from uda_ros.errors import InputError  # noqa: E402
+from uda_ros.eval.metrics import ConfusionMatrix  # noqa: E402
+from uda_ros.io.bag_reader import BagReader  # noqa: E402
+from uda_ros.io.sim_rooms import room_of_frames  # noqa: E402
+from uda_ros.mapping.config import MapConfig  # noqa: E402
+from uda_ros.mapping.label_renderer import LabelRenderer  # noqa: E402
+from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose  # noqa: E402
+from uda_ros.models.checkpoint import load_default_model  # noqa: E402
+from uda_ros.models.predictor import Predictor  # noqa: E402
+
+
+class _Tally:
+    def __init__(self) -> None:
+        self.pt, self.mc = ConfusionMatrix(), ConfusionMatrix()
+        self.fixed = self.broken = self.scored = 0
+        self.front = self.behind = self.hits = 0
+
+    def add(self, y_star: np.ndarray, y_mc: np.ndarray, gt: np.ndarray, hit_depth: np.ndarray, depth: np.ndarray,
+            tolerance: float) -> None:
+        self.pt.update(y_star, gt)
+        self.mc.update(y_mc, gt)
+        valid = gt > 0
+        self.scored += int(valid.sum())
+        self.fixed += int((valid & (y_mc == gt) & (y_star != gt)).sum())
+        self.broken += int((valid & (y_mc != gt) & (y_star == gt)).sum())
+        both = (hit_depth > 0) & (depth > 0)
+        self.hits += int(both.sum())
+        self.front += int((both & (hit_depth < depth - tolerance)).sum())
+        self.behind += int((both & (hit_depth > depth + tolerance)).sum())
+
+    def row(self, name: str) -> str:
+        pct = lambda n, d: 100.0 * n / max(d, 1)  # noqa: E731
+        return (f"{name:>8} {self.pt.miou():7.2f} {self.mc.miou():7.2f} {self.mc.miou() - self.pt.miou():+7.2f} "
+                f"{pct(self.fixed, self.scored):7.2f} {pct(self.broken, self.scored):7.2f} "
+                f"{pct(self.front, self.hits):7.2f} {pct(self.behind, self.hits):7.2f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bag", type=Path)
+    ap.add_argument("--voxel-size", type=float, default=MapConfig.voxel_size)
+    ap.add_argument("--every", type=int, default=1, help="score every n-th frame (all are mapped)")
+    args = ap.parse_args(argv)
+    try:
+        reader = BagReader(args.bag)
+        try:
+            rooms = room_of_frames(args.bag)
+        except InputError:
+            rooms = []
+    except InputError as exc:
+        print(f"diagnose_mc: {exc}", file=sys.stderr)
+        return 2
+    model, _ = load_default_model()
+    predictor = Predictor(model)
+    tsdf = SemanticTSDF(MapConfig(voxel_size=args.voxel_size))
+    y_stars = []
+    for frame in tqdm(reader, total=len(reader), desc="segment+integrate"):
+        y_stars.append(predictor.predict(frame.rgb))
+        tsdf.integrate_frame(frame, y_stars[-1])
+    renderer = LabelRenderer(tsdf)
+    tolerance = 3 * args.voxel_size
+    tallies: dict[str, _Tally] = {}
+    total = _Tally()
+    for i, frame in enumerate(tqdm(reader, total=len(reader), desc="render")):
+        if i % args.every or frame.semantic_gt is None or not valid_pose(frame.pose):
+            continue
+        rendered = renderer.render(frame.intrinsics, frame.pose)
+        name = f"room {rooms[i]}" if i < len(rooms) else "all"
+        for tally in (tallies.setdefault(name, _Tally()), total):
+            tally.add(y_stars[i], rendered.labels, frame.semantic_gt, rendered.depth, frame.depth, tolerance)
+    print(f"\n{args.bag}: {len(reader)} frames, voxel {args.voxel_size:g} m, scored every {args.every}")
+    print(f"{'frames':>8} {'Y*':>7} {'Y^MC':>7} {'diff':>7} {'fixed%':>7} {'broke%':>7} {'front%':>7} {'behind%':>7}")
+    for name, tally in tallies.items():
+        print(tally.row(name))
+    if len(tallies) > 1:
+        print(total.row("all"))
+    pt, mc = total.pt.per_class(), total.mc.per_class()
+    losses = sorted((mc.get(c, 0.0) - pt.get(c, 0.0), c) for c in set(pt) | set(mc))
+    print("\nlargest per-class changes (IoU %, Y* -> Y^MC):")
+    for delta, c in losses[:8] + losses[-4:]:
+        print(f"  {c:>16} {pt.get(c, 0.0):6.1f} -> {mc.get(c, 0.0):6.1f} ({delta:+.1f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -27,6 +27,12 @@ def fmt(value: float | None) -> str:
     return "" if value is None else f"{value:.1f}"
 
 
+def shown(path: str | None) -> str:
+    """A bag path from bags/ on (the runs are made in checkouts at other places)."""
+    parts = Path(path).parts if path else ()
+    return str(Path(*parts[parts.index("bags"):])) if "bags" in parts else (path or "")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", type=Path)
@@ -44,8 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).resolve().parents[1]).stdout.strip()
     args.out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# Continual adaptation over a building: {Path(str(cfg.get('bag', ''))).parent.name}", "",
-             f"Walk `{cfg.get('bag')}`, tested on `{cfg.get('test_bag') or 'its second walk'}`; code {commit}; "
+    bag = Path(str(cfg.get("bag", "")))
+    lines = [f"# Continual adaptation over a building: {bag.parent.name}", "",
+             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`; code {commit}; "
              f"{cfg.get('epochs')} epochs a round.", ""]
     if args.command:
         lines += ["Made with:", "", f"    {args.command}", ""]

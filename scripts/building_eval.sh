@@ -4,13 +4,14 @@
 #
 #   scripts/building_eval.sh [--seed 200] [--rooms 4] [--frames 400] [--rounds-every 80] [--replay 100]
 #                            [--epochs 10] [--strategies pt,mc,ir_gi] [--runs "previous replay0 cumulative offline"]
-#                            [--source-replay 0] [--out docs/results/building]
+#                            [--source-replay 200] [--out docs/results/building]
 #
 # Runs (each into runs/building/<seed>/<run>, skipped when its report.json is newer than the bags):
 #   previous   continual rounds: each fine-tunes the round before's models on its new keyframes + the replay memory
 #   replay0    the same without the replay memory (--replay 0) and without source rehearsal
 # --source-replay K: the previous and cumulative rounds also fine-tune on K labelled source-domain frames
-#   (run_graph.sh --source-replay), against forgetting.
+#   (run_graph.sh --source-replay), against forgetting; 200 was chosen over 50 on development building 210
+#   (docs/results/building/README.md).
 #   cumulative each round from the source model on every keyframe so far
 #   offline    `uda-ros adapt` once on the whole walk (the paper's protocol)
 # The graph runs play the walk in lockstep with the rounds (bag_player_node pause_for_rounds): a round never
@@ -21,7 +22,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"
 UDA="$ROOT/.venv/bin/uda-ros"
-SEED=200 ROOMS=4 FRAMES=400 EVERY=80 REPLAY=100 EPOCHS=10 STRATEGIES=pt,mc,ir_gi SOURCE_REPLAY=0
+SEED=200 ROOMS=4 FRAMES=400 EVERY=80 REPLAY=100 EPOCHS=10 STRATEGIES=pt,mc,ir_gi SOURCE_REPLAY=200
 RUNS_WANTED="previous replay0 cumulative offline" OUT="$ROOT/docs/results/building"
 while [ $# -gt 0 ]; do
   case "$1" in

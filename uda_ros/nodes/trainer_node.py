@@ -144,11 +144,9 @@ class TrainerNode(Node):
         self.create_timer(log_period, self._report)
 
     def _source_frames(self, bag: str) -> list:
-        from uda_ros.io.bag_reader import BagReader
+        from uda_ros.train.datasets import bag_frames, labeled_arrays
 
-        frames = [(f.rgb, f.semantic_gt) for f in BagReader(bag) if f.semantic_gt is not None]
-        if not frames:
-            raise InputError(f"source_test_bag {bag}: no frame with ground truth to score on")
+        frames = list(zip(*labeled_arrays(bag_frames(bag), source=f"source_test_bag {bag}"), strict=True))
         self.get_logger().info(f"every round is also scored on {len(frames)} source-domain frames of {bag}")
         return frames
 

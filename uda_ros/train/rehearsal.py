@@ -10,12 +10,14 @@ robot carries them as a small bag beside its checkpoint.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from uda_ros.errors import InputError
+from uda_ros.frames import Frame
+from uda_ros.train.datasets import labeled_arrays
 
 
 def rehearsal_frames(bags: Sequence[str | Path], count: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -34,12 +36,14 @@ def rehearsal_frames(bags: Sequence[str | Path], count: int) -> list[tuple[np.nd
     lengths = [len(r.stamps()) for r in readers]
     total = sum(lengths)
     picks = set(np.linspace(0, total - 1, min(count, total)).round().astype(int).tolist()) if total else set()
-    pairs, offset = [], 0
+    images, labels = labeled_arrays(_picked(readers, lengths, picks), source=", ".join(map(str, bags)))
+    return list(zip(images, labels, strict=True))
+
+
+def _picked(readers, lengths: Sequence[int], picks: set[int]) -> Iterator[Frame]:
+    """The frames at the indices `picks` of the readers' frames taken one after another."""
+    offset = 0
     for reader, length in zip(readers, lengths, strict=True):
-        wanted = {i - offset for i in picks if offset <= i < offset + length}
-        if wanted:
-            pairs += [(f.rgb, f.semantic_gt) for i, f in enumerate(reader) if i in wanted and f.semantic_gt is not None]
+        if any(offset <= i < offset + length for i in picks):
+            yield from (f for i, f in enumerate(reader, start=offset) if i in picks)
         offset += length
-    if not pairs:
-        raise InputError(f"{', '.join(map(str, bags))}: no frame with ground truth to rehearse with")
-    return pairs

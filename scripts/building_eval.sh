@@ -9,6 +9,8 @@
 # Runs (each into runs/building/<seed>/<run>, skipped when its report.json is newer than the bags):
 #   previous   continual rounds: each fine-tunes the round before's models on its new keyframes + the replay memory
 #   replay0    the same without the replay memory (--replay 0) and without source rehearsal
+#   no_deploy  previous, but the robot keeps the source model (trainer deploy false): Y* for the map never comes
+#              from an adapted model, so against previous it shows what that self-training loop does
 # --source-replay K: the previous and cumulative rounds also fine-tune on K labelled source-domain frames
 #   (run_graph.sh --source-replay), against forgetting; 200 was chosen over 50 on development building 210
 #   (docs/results/building/README.md).
@@ -50,19 +52,20 @@ for run in $RUNS_WANTED; do
   if fresh "$dir"; then echo "[building_eval] $run: kept ($dir)"; continue; fi
   echo "[building_eval] $run -> $dir"
   case "$run" in
-    previous|replay0|cumulative)
-      replay="$REPLAY" continual=previous rehearse="$SOURCE_REPLAY"
+    previous|replay0|cumulative|no_deploy)
+      replay="$REPLAY" continual=previous rehearse="$SOURCE_REPLAY" deploy=true
+      [ "$run" != no_deploy ] || deploy=false
       [ "$run" != replay0 ] || replay=0 rehearse=0
       [ "$run" != cumulative ] || continual=cumulative
       rm -rf "$dir"
       "$ROOT/scripts/run_graph.sh" "$BAGS/seq0" --test-bag "$BAGS/seq1" --rounds-every "$EVERY" --replay "$replay" \
         --continual "$continual" --source-replay "$rehearse" --out "$dir" --quiet --timeout 36000 \
         -p "trainer_node:strategies:=[$STRATEGIES]" -p "trainer_node:strategy:=$deployed" \
-        -p "trainer_node:epochs:=$EPOCHS" -p bag_player_node:pause_for_rounds:=true \
+        -p "trainer_node:epochs:=$EPOCHS" -p "trainer_node:deploy:=$deploy" -p bag_player_node:pause_for_rounds:=true \
         -p bag_player_node:test_rate:=0.0 ;;
     offline)
       "$UDA" adapt "$BAGS/seq0" --test-bag "$BAGS/seq1" --strategies "$STRATEGIES" --epochs "$EPOCHS" --out "$dir" ;;
-    *) echo "building_eval.sh: unknown run $run (previous, replay0, cumulative, offline)" >&2; exit 2 ;;
+    *) echo "building_eval.sh: unknown run $run (previous, replay0, cumulative, no_deploy, offline)" >&2; exit 2 ;;
   esac
 done
 "$ROOT/.venv/bin/python" "$ROOT/scripts/building_table.py" "$RUNS" --out "$OUT/$SEED" \

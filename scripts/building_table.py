@@ -20,7 +20,9 @@ from pathlib import Path
 from uda_ros.eval.report import rounds_table, write_text
 
 RUNS = {"previous": "continual (round before's models + replay memory)", "replay0": "continual, no replay memory",
-        "cumulative": "cumulative (source model, every keyframe so far)", "offline": "offline, once at the end"}
+        "no_deploy": "continual, the robot keeps the source model", "cumulative": "cumulative (source model, every keyframe so far)",
+        "offline": "offline, once at the end"}
+GRAPH_RUNS = [name for name in RUNS if name != "offline"]
 
 
 def fmt(value: float | None) -> str:
@@ -52,30 +54,31 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     bag = Path(str(cfg.get("bag", "")))
     lines = [f"# Continual adaptation over a building: {bag.parent.name}", "",
-             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`; code {commit}; "
-             f"{cfg.get('epochs')} epochs a round.", ""]
+             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`; code {commit}.",
+             ""]
     if args.command:
         lines += ["Made with:", "", f"    {args.command}", ""]
     head = [s.upper() for s in strategies] + [f"source {s.upper()}" for s in strategies]
     lines += ["## After the last round (mIoU %: the second walk, every room seen; and source-domain frames)", "",
-              "| run | rounds | source frames rehearsed | " + " | ".join(head) + " | train s |",
-              "|---|---:|---:|" + "---:|" * (len(head) + 1)]
+              "| run | rounds | epochs a round | source frames rehearsed | " + " | ".join(head) + " | train s |",
+              "|---|---:|---:|---:|" + "---:|" * (len(head) + 1)]
     for name, report in reports.items():
         last = (report.get("rounds") or [{}])[-1]
         source = last.get("miou", {}).get("source", {})
         train = sum(r["train_s"] for r in report["rounds"]) if report.get("rounds") else report["timing_s"]["train"]
         cells = [fmt(report["adapted"].get(s)) for s in strategies] + [fmt(source.get(s)) for s in strategies]
         rehearsed = report.get("config", {}).get("source_replay", 0)
-        lines.append(f"| {RUNS[name]} | {len(report.get('rounds') or [1])} | {rehearsed} | " + " | ".join(cells)
+        epochs = report.get("config", {}).get("epochs", "")
+        lines.append(f"| {RUNS[name]} | {len(report.get('rounds') or [1])} | {epochs} | {rehearsed} | " + " | ".join(cells)
                      + f" | {train:.0f} |")
     lines += [""]
     if "offline" in reports and "ir_gi" in strategies:
         off = reports["offline"]["adapted"]["ir_gi"]
-        for name in ("previous", "replay0", "cumulative"):
+        for name in GRAPH_RUNS:
             if name in reports:
                 lines.append(f"- {RUNS[name]}: IR_GI {reports[name]['adapted']['ir_gi'] - off:+.2f} against offline "
                              f"({reports[name]['adapted']['ir_gi']:.2f} vs {off:.2f}).")
-    for name in ("previous", "replay0", "cumulative"):
+    for name in GRAPH_RUNS:
         rounds = (reports.get(name) or {}).get("rounds")
         if rounds:
             source = rounds[-1]["miou"].get("source", {})
@@ -84,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                 lines.append(f"- {RUNS[name]}: source-domain mIoU after the last round against PT ({source['pt']:.2f}): "
                              f"{drops}.")
     lines += [""]
-    for name in ("previous", "replay0", "cumulative"):
+    for name in GRAPH_RUNS:
         report = reports.get(name)
         if not report or not report.get("rounds"):
             continue

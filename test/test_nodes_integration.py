@@ -147,6 +147,21 @@ def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp
         np.testing.assert_array_equal(codec.decode_color(first, topic), colorize(mono[codec.stamp_ns(first)]))
 
 
+@pytest.mark.ros
+def test_with_deploy_false_the_segmentation_node_keeps_the_source_model(tmp_path, sim_bag, random_model):
+    params = [f"trainer_node:model:={random_model}", f"segmentation_node:model:={random_model}",
+              "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
+              "trainer_node:label_timeout_s:=30.0", "trainer_node:deploy:=false"]
+    run, rec, stdout = run_graph_sh(tmp_path, sim_bag, params, timeout=600)
+    report = json.loads((run / "report.json").read_text())
+    assert report["config"]["deploy"] is False and "mc" in report["adapted"]
+    assert (run / "trainer" / "round_000" / "mc.pt").is_file()  # trained and scored, only not deployed
+    assert not recorded(rec).get("/uda/model/update"), "deploy false must publish no model"
+    # The run ends as soon as the round is done: the segmentation node runs the model it is to run, the source one.
+    assert "no segmentation node reported the last model" not in stdout, stdout
+    assert "kept here (deploy false)" in (run / "logs" / "trainer_node.log").read_text()
+
+
 @pytest.mark.slow
 @pytest.mark.ros
 def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_trained_model):

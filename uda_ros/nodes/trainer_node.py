@@ -8,7 +8,9 @@ A round (announced on /uda/round, or unfinished on disk after a restart) is coll
 keyframe is complete or no label has arrived for label_timeout_s, then trainer_round.train_round runs
 it with the round runner of `uda-ros adapt` (strategies fine-tuned side by side); the deployed
 strategy's checkpoint is published, latched, as its path on /uda/model/update and as its bytes in
-chunks with its SHA-256 on /uda/model/update/chunks (for a segmentation node on another host). The
+chunks with its SHA-256 on /uda/model/update/chunks (for a segmentation node on another host); with
+deploy false it is not, and the robot segments (and so maps) with the source model all along, the
+comparison that shows what the self-training loop of deployed models does. The
 final round writes RUN_DIR/report.json + report.md like `uda-ros adapt` (RUN_DIR/failed.json when it
 fails), with report.json "rounds" when there were several (each round's models scored on the rooms
 seen, the rooms not yet entered and source_test_bag); the other nodes' settings and busy seconds in it come from their /uda/status. Progress is
@@ -86,6 +88,9 @@ class TrainerNode(Node):
                                               "forgetting (0: none; picked evenly from source_replay_bags)")
         replay_bags = p("source_replay_bags", [], "bags of labelled source-domain frames (e.g. rooms the source "
                                                  "model was trained on) to rehearse with")
+        self.deploy = p("deploy", True, "publish the deployed strategy's model to the segmentation node after each "
+                                        "round (false: the robot keeps the source model, so Y* never comes from an "
+                                        "adapted one)")
         threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
@@ -117,7 +122,7 @@ class TrainerNode(Node):
         self._stop = threading.Event()
         self._warn = rc.WarnOnce(self)
         self._nodes: dict[str, dict] = {}  # the other nodes' latest /uda/status
-        self._deployed: str | None = None  # SHA-256 of the checkpoint published last
+        self._deployed: str | None = None  # SHA-256 of the model the segmentation node is to run (None: no round yet)
 
         self._status_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS, rc.latched_qos())
         self._update_pub = self.create_publisher(rc.ros_type(codec.STRING), update_topic, rc.latched_qos())
@@ -230,11 +235,18 @@ class TrainerNode(Node):
         self._deployed = header.sha256
         return header.sha256
 
+    def _keep_source_model(self) -> str:
+        """deploy false: nothing is published; the segmentation node is to go on with the source model."""
+        from uda_ros.graph.transfer import file_sha256
+
+        self._deployed = file_sha256(self.model_path)
+        return self._deployed
+
     def _republish_last_model(self) -> None:
         """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
         if (info := self.record.last_done()) is not None:
             try:
-                sha256 = self._deploy(Path(info["deployed"]))
+                sha256 = self._deploy(Path(info["deployed"])) if self.deploy else self._keep_source_model()
             except OSError as exc:
                 self.get_logger().warning(f"round {info['round']}'s model not published again: {exc}")
                 return
@@ -293,7 +305,8 @@ class TrainerNode(Node):
         with self._lock:
             progress = dict(self._nodes)  # the other nodes' settings and busy seconds
         config = {"graph": True, "bag": self.sequence.source, "test_bag": None, "labels_topic": None,
-                  "model": str(self.model_path), "model_name": self.model_name, **node_settings(progress)}
+                  "model": str(self.model_path), "model_name": self.model_name, "deploy": self.deploy,
+                  **node_settings(progress)}
         try:
             result = train_round(rnd, self.frames, self.test, self.record, self.source_model, self.cfg,
                                  report_dir=self.run_dir if rnd.final else self.record.dir(rnd.index), config=config,
@@ -317,9 +330,10 @@ class TrainerNode(Node):
         summary = {k: outcome.report[k] for k in ("pseudo_labels", "adapted") if k in outcome.report}
         summary["rounds"] = {k: v for k, v in result.entry["miou"].items() if v}
         self._round_summary = {"summary": summary, "train_s": outcome.report.get("timing_s", {}).get("train")}
-        sha256 = self._deploy(deployed)
+        sha256 = self._deploy(deployed) if self.deploy else self._keep_source_model()
         self._status(rnd, "done", checkpoint=str(deployed), report=str(result.report_path), sha256=sha256)
-        self.get_logger().info(f"round {rnd.index} done: {deployed} published; {json.dumps(summary)}")
+        where = "published" if self.deploy else "kept here (deploy false)"
+        self.get_logger().info(f"round {rnd.index} done: {deployed} {where}; {json.dumps(summary)}")
 
     def _start_training(self, strategies, images: int):
         self._training = TrainingProgress.for_round(list(strategies), images, self.cfg)

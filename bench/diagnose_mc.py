@@ -9,8 +9,10 @@ Y^MC rendered at every pose, as `uda-ros adapt`) and prints, for the frames of e
 simulated building (sim.json "rooms"; one row for a single room): the mIoU of Y* and Y^MC, the
 share of pixels Y^MC fixes and breaks against Y*, and how the rendered depth of the map hits agrees
 with the frame's own depth (a hit more than 3 voxels in front of it, or behind it, is another
-surface than the one the camera saw: a label from the wrong surface). Then the classes with the
-largest loss. A development tool: run it on development bags only (uda_ros/sim/seeds.py).
+surface than the one the camera saw: a label from the wrong surface). Then how often Y* and Y^MC
+are right by the distance the camera saw a pixel at (are close views worse, and does the map mend
+them), and the classes with the largest loss. A development tool: run it on development bags only
+(uda_ros/sim/seeds.py).
 """
 
 from __future__ import annotations
@@ -36,11 +38,16 @@ from uda_ros.models.checkpoint import load_default_model  # noqa: E402
 from uda_ros.models.predictor import Predictor  # noqa: E402
 
 
+#: Depth bins (metres) of the per-distance accuracy table.
+DEPTH_BINS = (0.0, 0.75, 1.5, 2.5, 4.0, np.inf)
+
+
 class _Tally:
     def __init__(self) -> None:
         self.pt, self.mc = ConfusionMatrix(), ConfusionMatrix()
         self.fixed = self.broken = self.scored = 0
         self.front = self.behind = self.hits = 0
+        self.by_depth = np.zeros((len(DEPTH_BINS) - 1, 3), np.int64)  # per bin: scored, Y* right, Y^MC right
 
     def add(self, y_star: np.ndarray, y_mc: np.ndarray, gt: np.ndarray, hit_depth: np.ndarray, depth: np.ndarray,
             tolerance: float) -> None:
@@ -54,6 +61,10 @@ class _Tally:
         self.hits += int(both.sum())
         self.front += int((both & (hit_depth < depth - tolerance)).sum())
         self.behind += int((both & (hit_depth > depth + tolerance)).sum())
+        bins = np.digitize(depth, DEPTH_BINS) - 1
+        for b in range(len(DEPTH_BINS) - 1):
+            at = valid & (depth > 0) & (bins == b)
+            self.by_depth[b] += (int(at.sum()), int((at & (y_star == gt)).sum()), int((at & (y_mc == gt)).sum()))
 
     def row(self, name: str) -> str:
         pct = lambda n, d: 100.0 * n / max(d, 1)  # noqa: E731
@@ -101,6 +112,12 @@ def main(argv: list[str] | None = None) -> int:
         print(tally.row(name))
     if len(tallies) > 1:
         print(total.row("all"))
+    print("\npixel accuracy by the depth the camera saw (% of scored pixels in the bin):")
+    print(f"{'depth m':>10} {'pixels%':>8} {'Y*':>7} {'Y^MC':>7}")
+    for b, (n, right_pt, right_mc) in enumerate(total.by_depth):
+        lo, hi = DEPTH_BINS[b], DEPTH_BINS[b + 1]
+        print(f"{lo:4.2f}-{hi:<5.2f} {100.0 * n / max(total.by_depth[:, 0].sum(), 1):8.1f} "
+              f"{100.0 * right_pt / max(n, 1):7.1f} {100.0 * right_mc / max(n, 1):7.1f}")
     pt, mc = total.pt.per_class(), total.mc.per_class()
     losses = sorted((mc.get(c, 0.0) - pt.get(c, 0.0), c) for c in set(pt) | set(mc))
     print("\nlargest per-class changes (IoU %, Y* -> Y^MC):")

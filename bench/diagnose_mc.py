@@ -11,8 +11,8 @@ share of pixels Y^MC fixes and breaks against Y*, and how the rendered depth of 
 with the frame's own depth (a hit more than 3 voxels in front of it, or behind it, is another
 surface than the one the camera saw: a label from the wrong surface). Then how often Y* and Y^MC
 are right by the distance the camera saw a pixel at (are close views worse, and does the map mend
-them), and the classes with the largest loss. A development tool: run it on development bags only
-(uda_ros/sim/seeds.py).
+them), the classes with the largest loss, and what Y* and Y^MC call the pixels of the classes lost.
+A development tool: run it on development bags only (uda_ros/sim/seeds.py).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from tqdm import tqdm
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from uda_ros.constants import NYU40_ID, NYU40_NAMES  # noqa: E402
 from uda_ros.errors import InputError  # noqa: E402
 from uda_ros.eval.metrics import ConfusionMatrix  # noqa: E402
 from uda_ros.io.bag_reader import BagReader  # noqa: E402
@@ -48,9 +49,10 @@ class _Tally:
         self.fixed = self.broken = self.scored = 0
         self.front = self.behind = self.hits = 0
         self.by_depth = np.zeros((len(DEPTH_BINS) - 1, 3), np.int64)  # per bin: scored, Y* right, Y^MC right
+        self.class_seen = np.zeros((3, len(NYU40_NAMES)), np.int64)  # per gt class: pixels, with depth, with a map hit
 
     def add(self, y_star: np.ndarray, y_mc: np.ndarray, gt: np.ndarray, hit_depth: np.ndarray, depth: np.ndarray,
-            tolerance: float) -> None:
+            hit: np.ndarray, tolerance: float) -> None:
         self.pt.update(y_star, gt)
         self.mc.update(y_mc, gt)
         valid = gt > 0
@@ -61,6 +63,8 @@ class _Tally:
         self.hits += int(both.sum())
         self.front += int((both & (hit_depth < depth - tolerance)).sum())
         self.behind += int((both & (hit_depth > depth + tolerance)).sum())
+        for row, mask in enumerate((valid, valid & (depth > 0), valid & hit)):
+            self.class_seen[row] += np.bincount(gt[mask], minlength=len(NYU40_NAMES))
         bins = np.digitize(depth, DEPTH_BINS) - 1
         for b in range(len(DEPTH_BINS) - 1):
             at = valid & (depth > 0) & (bins == b)
@@ -71,6 +75,16 @@ class _Tally:
         return (f"{name:>8} {self.pt.miou():7.2f} {self.mc.miou():7.2f} {self.mc.miou() - self.pt.miou():+7.2f} "
                 f"{pct(self.fixed, self.scored):7.2f} {pct(self.broken, self.scored):7.2f} "
                 f"{pct(self.front, self.hits):7.2f} {pct(self.behind, self.hits):7.2f}")
+
+
+def labelled_as(cm: ConfusionMatrix, name: str) -> str:
+    """How the pixels of ground-truth class `name` were labelled: the share right and the commonest other class."""
+    row = cm.counts[NYU40_ID[name]].astype(np.float64)
+    total = max(row.sum(), 1.0)
+    right = row[NYU40_ID[name]] / total
+    row[NYU40_ID[name]] = 0
+    other = int(row.argmax())
+    return f"{100 * right:5.1f}% right, most often {NYU40_NAMES[other]} ({100 * row[other] / total:.1f}%)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         rendered = renderer.render(frame.intrinsics, frame.pose)
         name = f"room {rooms[i]}" if i < len(rooms) else "all"
         for tally in (tallies.setdefault(name, _Tally()), total):
-            tally.add(y_stars[i], rendered.labels, frame.semantic_gt, rendered.depth, frame.depth, tolerance)
+            tally.add(y_stars[i], rendered.labels, frame.semantic_gt, rendered.depth, frame.depth, rendered.hit,
+                      tolerance)
     print(f"\n{args.bag}: {len(reader)} frames, voxel {args.voxel_size:g} m, scored every {args.every}")
     print(f"{'frames':>8} {'Y*':>7} {'Y^MC':>7} {'diff':>7} {'fixed%':>7} {'broke%':>7} {'front%':>7} {'behind%':>7}")
     for name, tally in tallies.items():
@@ -123,6 +138,11 @@ def main(argv: list[str] | None = None) -> int:
     print("\nlargest per-class changes (IoU %, Y* -> Y^MC):")
     for delta, c in losses[:8] + losses[-4:]:
         print(f"  {c:>16} {pt.get(c, 0.0):6.1f} -> {mc.get(c, 0.0):6.1f} ({delta:+.1f})")
+    print("\npixels of the classes lost most, as Y* and Y^MC label them:")
+    for _, c in losses[:4]:
+        _, with_depth, with_hit = total.class_seen[:, NYU40_ID[c]] / max(total.class_seen[0, NYU40_ID[c]], 1)
+        print(f"  {c:>16}  Y*: {labelled_as(total.pt, c)}; Y^MC: {labelled_as(total.mc, c)}; "
+              f"{100 * with_depth:.0f}% with depth, {100 * with_hit:.0f}% with a map hit")
     return 0
 
 

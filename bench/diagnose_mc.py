@@ -2,7 +2,7 @@
 """Where Y^MC gains or loses against Y* on one walk: per room, per class, and whether the map's ray
 hits the surface the camera saw.
 
-    .venv/bin/python bench/diagnose_mc.py BAG [--voxel-size 0.05] [--every 1]
+    .venv/bin/python bench/diagnose_mc.py BAG [--voxel-size 0.05] [--label-band VOXELS] [--every 1]
 
 Runs the offline pipeline's first two stages (Y* from the default model fused into the semantic TSDF,
 Y^MC rendered at every pose, as `uda-ros adapt`) and prints, for the frames of each room of a
@@ -91,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("bag", type=Path)
     ap.add_argument("--voxel-size", type=float, default=MapConfig.voxel_size)
+    ap.add_argument("--label-band", type=float, default=0.0,
+                    help="class votes only within this many voxels of the observed depth (0: the truncation band)")
     ap.add_argument("--every", type=int, default=1, help="score every n-th frame (all are mapped)")
     args = ap.parse_args(argv)
     try:
@@ -104,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     model, _ = load_default_model()
     predictor = Predictor(model)
-    tsdf = SemanticTSDF(MapConfig(voxel_size=args.voxel_size))
+    tsdf = SemanticTSDF(MapConfig(voxel_size=args.voxel_size, label_band_voxels=args.label_band))
     y_stars = []
     for frame in tqdm(reader, total=len(reader), desc="segment+integrate"):
         y_stars.append(predictor.predict(frame.rgb))

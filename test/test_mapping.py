@@ -138,6 +138,17 @@ def test_evidence_band_is_the_native_integrators_band(frames):
     assert (band != labelled).sum() <= 0.002 * band.sum()
 
 
+def test_a_narrower_label_band_labels_only_the_voxels_near_the_surface(frames):
+    wide, narrow = build(frames[:1]), build(frames[:1], label_band_voxels=1.0)
+    near = (np.abs(narrow.vbg.attribute("tsdf").numpy().reshape(-1)) < 1.0 / narrow.cfg.truncation_voxels)
+    near &= narrow.vbg.attribute("weight").numpy().reshape(-1) > 0
+    labelled = narrow.voxel_labels() > 0
+    assert near.sum() > 500 and (near != labelled).sum() <= 0.01 * near.sum()
+    assert labelled.sum() < 0.5 * (wide.voxel_labels() > 0).sum()
+    with pytest.raises(ValueError, match="label_band_voxels"):
+        MapConfig(label_band_voxels=5.0)
+
+
 # ------------------------------------------------------------------ semantics
 
 

@@ -20,8 +20,11 @@ class MapConfig:
     #: Voxel edge length in metres (the method uses 0.05; 0.03 for finer maps).
     voxel_size: float = 0.05
     #: TSDF truncation distance in voxels (Open3D's trunc_voxel_multiplier); also the half-width of
-    #: the band of voxels whose class evidence an observation updates.
+    #: the band of voxels whose class evidence an observation updates, unless label_band_voxels says otherwise.
     truncation_voxels: float = 4.0
+    #: Half-width in voxels of the band of class-evidence updates around the observed depth; 0 = the
+    #: truncation band (Kimera's). A development knob: thin things in front of a wall share its band.
+    label_band_voxels: float = 0.0
     #: Valid depth range in metres; depth outside it, 0, NaN or inf is "no measurement".
     depth_min: float = 0.1
     depth_max: float = 5.0
@@ -49,6 +52,8 @@ class MapConfig:
         checks = {
             "voxel_size must be > 0": self.voxel_size > 0,
             "truncation_voxels must be >= 1": self.truncation_voxels >= 1,
+            "label_band_voxels must be 0 (the truncation band) or in (0, truncation_voxels]":
+                0 <= self.label_band_voxels <= self.truncation_voxels,
             "need 0 <= depth_min < depth_max": 0 <= self.depth_min < self.depth_max,
             "block_resolution must be 8 or 16": self.block_resolution in (8, 16),
             "update_rule must be log_likelihood or count": self.update_rule in ("log_likelihood", "count"),
@@ -63,6 +68,11 @@ class MapConfig:
     def sdf_trunc(self) -> float:
         """Truncation distance in metres."""
         return self.truncation_voxels * self.voxel_size
+
+    @property
+    def label_band(self) -> float:
+        """Half-width in metres of the band of voxels an observation gives class evidence to."""
+        return (self.label_band_voxels or self.truncation_voxels) * self.voxel_size
 
     def to_dict(self) -> dict:
         return asdict(self)

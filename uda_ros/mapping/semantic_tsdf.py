@@ -371,7 +371,7 @@ class SemanticTSDF:
         sdf -= zc
         np.abs(sdf, out=sdf)
         inside &= lab > 0
-        inside &= sdf < np.float32(self.cfg.sdf_trunc)
+        inside &= sdf < np.float32(self.cfg.label_band)
         sel = np.flatnonzero(inside)
         if sel.size == 0:
             return

@@ -63,11 +63,12 @@ class _Tally:
         self.hits += int(both.sum())
         self.front += int((both & (hit_depth < depth - tolerance)).sum())
         self.behind += int((both & (hit_depth > depth + tolerance)).sum())
-        for row, mask in enumerate((valid, valid & (depth > 0), valid & hit)):
+        sensed = valid & (depth > 0)
+        for row, mask in enumerate((valid, sensed, valid & hit)):
             self.class_seen[row] += np.bincount(gt[mask], minlength=len(NYU40_NAMES))
         bins = np.digitize(depth, DEPTH_BINS) - 1
         for b in range(len(DEPTH_BINS) - 1):
-            at = valid & (depth > 0) & (bins == b)
+            at = sensed & (bins == b)
             self.by_depth[b] += (int(at.sum()), int((at & (y_star == gt)).sum()), int((at & (y_mc == gt)).sum()))
 
     def row(self, name: str) -> str:

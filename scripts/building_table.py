@@ -20,8 +20,8 @@ from pathlib import Path
 from uda_ros.eval.report import rounds_table, write_text
 
 RUNS = {"previous": "continual (round before's models + replay memory)", "replay0": "continual, no replay memory",
-        "no_deploy": "continual, the robot keeps the source model", "cumulative": "cumulative (source model, every keyframe so far)",
-        "offline": "offline, once at the end"}
+        "no_deploy": "continual, the robot keeps the source model",
+        "cumulative": "cumulative (source model, every keyframe so far)", "offline": "offline, once at the end"}
 GRAPH_RUNS = [name for name in RUNS if name != "offline"]
 
 
@@ -54,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     bag = Path(str(cfg.get("bag", "")))
     lines = [f"# Continual adaptation over a building: {bag.parent.name}", "",
-             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`; code {commit}.",
-             ""]
+             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`; "
+             f"code {commit}.", ""]
     if args.command:
         lines += ["Made with:", "", f"    {args.command}", ""]
     head = [s.upper() for s in strategies] + [f"source {s.upper()}" for s in strategies]
@@ -67,9 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         source = last.get("miou", {}).get("source", {})
         train = sum(r["train_s"] for r in report["rounds"]) if report.get("rounds") else report["timing_s"]["train"]
         cells = [fmt(report["adapted"].get(s)) for s in strategies] + [fmt(source.get(s)) for s in strategies]
-        rehearsed = report.get("config", {}).get("source_replay", 0)
-        epochs = report.get("config", {}).get("epochs", "")
-        lines.append(f"| {RUNS[name]} | {len(report.get('rounds') or [1])} | {epochs} | {rehearsed} | " + " | ".join(cells)
+        config = report.get("config", {})
+        lines.append(f"| {RUNS[name]} | {len(report.get('rounds') or [1])} | {config.get('epochs', '')} | "
+                     f"{config.get('source_replay', 0)} | " + " | ".join(cells)
                      + f" | {train:.0f} |")
     lines += [""]
     if "offline" in reports and "ir_gi" in strategies:

@@ -97,10 +97,13 @@ class TrainerNode(Node):
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
         self.color_topic, color_type = rc.color_input(transport, color_topic, compressed_topic)
 
+        from uda_ros.graph.transfer import file_sha256
         from uda_ros.models.checkpoint import load_source_model
 
         rc.set_torch_threads(threads)
         self.model_path, self.source_model, meta = load_source_model(model, self.cfg.device)
+        # deploy false: the segmentation node is to run the source model all along; hashed once, not every round.
+        self._source_sha256 = None if self.deploy else file_sha256(self.model_path)
         self.test_bag = Path(test_bag) if test_bag else None
         if self.test_bag is not None and not self.test_bag.exists():
             raise InputError(f"test_bag {test_bag}: no such bag")
@@ -226,7 +229,11 @@ class TrainerNode(Node):
         self._write_progress()
 
     def _deploy(self, checkpoint: Path) -> str:
-        """The checkpoint's bytes, then its path, to the segmentation nodes; returns its SHA-256."""
+        """The checkpoint's bytes, then its path, to the segmentation nodes; returns its SHA-256. With deploy
+        false nothing is published: they go on with the source model, whose SHA-256 it returns."""
+        if not self.deploy:
+            self._deployed = self._source_sha256
+            return self._deployed
         t0 = time.perf_counter()
         header = self._chunk_pub.publish(checkpoint)
         self._update_pub.publish(rc.string(str(checkpoint)))
@@ -235,18 +242,11 @@ class TrainerNode(Node):
         self._deployed = header.sha256
         return header.sha256
 
-    def _keep_source_model(self) -> str:
-        """deploy false: nothing is published; the segmentation node is to go on with the source model."""
-        from uda_ros.graph.transfer import file_sha256
-
-        self._deployed = file_sha256(self.model_path)
-        return self._deployed
-
     def _republish_last_model(self) -> None:
         """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
         if (info := self.record.last_done()) is not None:
             try:
-                sha256 = self._deploy(Path(info["deployed"])) if self.deploy else self._keep_source_model()
+                sha256 = self._deploy(Path(info["deployed"]))
             except OSError as exc:
                 self.get_logger().warning(f"round {info['round']}'s model not published again: {exc}")
                 return
@@ -330,7 +330,7 @@ class TrainerNode(Node):
         summary = {k: outcome.report[k] for k in ("pseudo_labels", "adapted") if k in outcome.report}
         summary["rounds"] = {k: v for k, v in result.entry["miou"].items() if v}
         self._round_summary = {"summary": summary, "train_s": outcome.report.get("timing_s", {}).get("train")}
-        sha256 = self._deploy(deployed) if self.deploy else self._keep_source_model()
+        sha256 = self._deploy(deployed)
         self._status(rnd, "done", checkpoint=str(deployed), report=str(result.report_path), sha256=sha256)
         where = "published" if self.deploy else "kept here (deploy false)"
         self.get_logger().info(f"round {rnd.index} done: {deployed} {where}; {json.dumps(summary)}")

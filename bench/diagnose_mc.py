@@ -50,6 +50,8 @@ class _Tally:
         self.front = self.behind = self.hits = 0
         self.by_depth = np.zeros((len(DEPTH_BINS) - 1, 3), np.int64)  # per bin: scored, Y* right, Y^MC right
         self.class_seen = np.zeros((3, len(NYU40_NAMES)), np.int64)  # per gt class: pixels, with depth, with a map hit
+        # per depth bin and gt class: pixels, Y* right, Y^MC right, frames that see the class in the bin
+        self.class_depth = np.zeros((len(DEPTH_BINS) - 1, len(NYU40_NAMES), 4), np.int64)
 
     def add(self, y_star: np.ndarray, y_mc: np.ndarray, gt: np.ndarray, hit_depth: np.ndarray, depth: np.ndarray,
             hit: np.ndarray, tolerance: float) -> None:
@@ -70,6 +72,9 @@ class _Tally:
         for b in range(len(DEPTH_BINS) - 1):
             at = sensed & (bins == b)
             self.by_depth[b] += (int(at.sum()), int((at & (y_star == gt)).sum()), int((at & (y_mc == gt)).sum()))
+            for col, mask in enumerate((at, at & (y_star == gt), at & (y_mc == gt))):
+                self.class_depth[b, :, col] += np.bincount(gt[mask], minlength=len(NYU40_NAMES))
+            self.class_depth[b, :, 3] += np.bincount(gt[at], minlength=len(NYU40_NAMES)) > 0
 
     def row(self, name: str) -> str:
         pct = lambda n, d: 100.0 * n / max(d, 1)  # noqa: E731
@@ -146,6 +151,15 @@ def main(argv: list[str] | None = None) -> int:
         _, with_depth, with_hit = total.class_seen[:, NYU40_ID[c]] / max(total.class_seen[0, NYU40_ID[c]], 1)
         print(f"  {c:>16}  Y*: {labelled_as(total.pt, c)}; Y^MC: {labelled_as(total.mc, c)}; "
               f"{100 * with_depth:.0f}% with depth, {100 * with_hit:.0f}% with a map hit")
+    # The map gets one vote per view and voxel, so a class Y* gets right mostly from near (where it fills
+    # many pixels but few views) can lose to the far views: pixels/frame against frames per bin shows it.
+    print("\nthe classes lost most by the depth the camera saw: pixels %, frames, pixels a frame, Y* right %, Y^MC right %:")
+    for _, c in losses[:4]:
+        cd = total.class_depth[:, NYU40_ID[c]]
+        cells = [f"{DEPTH_BINS[b]:.2f}-{DEPTH_BINS[b + 1]:.2f}: {100 * n / max(cd[:, 0].sum(), 1):4.1f}% "
+                 f"{f:4d}f {n / max(f, 1):6.0f}px {100 * r_pt / max(n, 1):5.1f} {100 * r_mc / max(n, 1):5.1f}"
+                 for b, (n, r_pt, r_mc, f) in enumerate(cd) if n]
+        print(f"  {c:>16}  " + " | ".join(cells))
     return 0
 
 

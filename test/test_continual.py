@@ -89,13 +89,17 @@ def test_due_rounds_that_waited_for_the_trainer_are_coalesced():
     s = online()
     for k in range(13):  # three rounds' worth (and one more) arrived while the trainer was busy
         s.add_keyframe(k)
-    assert s.start_round(final=False).coalesced == 2
+    r0 = s.start_round(final=False)
+    # Whole rounds' worth: keyframe 12 arrived while the mapper wrote the snapshot and waits for the next round.
+    assert r0.coalesced == 2 and r0.keyframes == tuple(range(12)) and s.pending == [12]
     for k in range(13, 17):
         s.add_keyframe(k)
-    assert s.start_round(final=False).coalesced == 0
+    r1 = s.start_round(final=False)
+    assert r1.coalesced == 0 and set(r1.keyframes) - set(r1.replay) == {12, 13, 14, 15} and s.pending == [16]
     for k in range(17, 25):
         s.add_keyframe(k)
-    assert s.start_round(final=True).coalesced == 2  # the final round covers both rounds due
+    r2 = s.start_round(final=True)
+    assert r2.coalesced == 2 and set(r2.keyframes) - set(r2.replay) == set(range(16, 25))  # the final takes all
 
 
 def test_keyframe_cap_drops_the_oldest_keyframes_not_in_the_replay_memory():

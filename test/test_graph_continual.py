@@ -41,9 +41,9 @@ def test_three_continual_rounds_over_a_two_room_building(tmp_path, building, bri
     report = json.loads((run / "report.json").read_text())
     rounds = report["rounds"]
     assert [r["round"] for r in rounds] == [0, 1, 2] and [r["coalesced"] for r in rounds] == [0, 0, 0], rounds
-    # A round takes the keyframes selected by the time the mapper's snapshot is written: one may slip in.
-    assert [r["replayed"] for r in rounds] == [0, 4, 4] and 7 <= rounds[0]["keyframes"] <= 8
-    assert sum(r["keyframes"] - r["replayed"] for r in rounds) == 20  # every keyframe trained once as a new one
+    # An online round takes 7 new keyframes however many arrived while the snapshot was written; the final the rest.
+    assert [r["replayed"] for r in rounds] == [0, 4, 4], rounds
+    assert [r["keyframes"] - r["replayed"] for r in rounds] == [7, 7, 6], rounds  # each keyframe once as a new one
     assert [r["rooms_seen"] for r in rounds] == [[0], [0, 1], [0, 1]]
     assert all(r["continual"] == "previous" and r["train_s"] > 0 for r in rounds)
     for r in rounds:

@@ -334,22 +334,25 @@ class RoundScheduler:
         online = self.cfg.mode == "every_n_keyframes"
         # Rounds that fell due while the trainer was busy; a final round also covers the one due now.
         coalesced = max(0, self._since_round // self.cfg.every_n - (0 if final else 1)) if online else 0
+        # An online round takes whole multiples of every_n new keyframes: those selected while the mapper writes
+        # its snapshot wait for the next round, so how many a round gets does not depend on timing.
+        left = min(len(self.pending), self._since_round % self.cfg.every_n) if online and not final else 0
+        taken, self.pending = self.pending[:len(self.pending) - left], self.pending[len(self.pending) - left:]
         previous = self.cfg.continual == "previous" and online
         if previous:
             # The memory was chosen when its keyframes were trained (below), so the cap never dropped it.
             replay = tuple(self.replay.members)
             # A final round with no new keyframe (the walk ended on a round) still gives the report its round:
             # over the memory, or without one the newest keyframes again.
-            new = self.pending or ([] if replay else self.trained[-self.cfg.every_n:])
+            new = taken or ([] if replay else self.trained[-self.cfg.every_n:])
             keyframes = tuple(sorted({*new, *replay}))
         else:
-            replay, keyframes = (), tuple(self.keyframes)
+            replay, keyframes = (), tuple(self.trained + taken)
         r = Round(self.rounds_started, keyframes, final, continual="previous" if previous else "cumulative",
                   replay=replay, coalesced=coalesced)
         self.rounds_started += 1
-        self.trained += self.pending
-        self.pending = []
-        self._since_round = 0
+        self.trained += taken
+        self._since_round = left
         self._in_round = set(keyframes)
         if previous:
             by_group: dict[int, list[int]] = {}

@@ -2,7 +2,8 @@
 """Where Y^MC gains or loses against Y* on one walk: per room, per class, and whether the map's ray
 hits the surface the camera saw.
 
-    .venv/bin/python bench/diagnose_mc.py BAG [--voxel-size 0.05] [--label-band VOXELS] [--every 1]
+    .venv/bin/python bench/diagnose_mc.py BAG [--voxel-size 0.05] [--label-band VOXELS] [--vote-weight frame]
+                                             [--every 1]
 
 Runs the offline pipeline's first two stages (Y* from the default model fused into the semantic TSDF,
 Y^MC rendered at every pose, as `uda-ros adapt`) and prints, for the frames of each room of a
@@ -32,7 +33,7 @@ from uda_ros.errors import InputError  # noqa: E402
 from uda_ros.eval.metrics import ConfusionMatrix  # noqa: E402
 from uda_ros.io.bag_reader import BagReader  # noqa: E402
 from uda_ros.io.sim_rooms import room_of_frames  # noqa: E402
-from uda_ros.mapping.config import MapConfig  # noqa: E402
+from uda_ros.mapping.config import VOTE_WEIGHTS, MapConfig  # noqa: E402
 from uda_ros.mapping.label_renderer import LabelRenderer  # noqa: E402
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose  # noqa: E402
 from uda_ros.models.checkpoint import load_default_model  # noqa: E402
@@ -99,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--voxel-size", type=float, default=MapConfig.voxel_size)
     ap.add_argument("--label-band", type=float, default=0.0,
                     help="class votes only within this many voxels of the observed depth (0: the truncation band)")
+    ap.add_argument("--vote-weight", choices=VOTE_WEIGHTS, default=MapConfig.vote_weight,
+                    help="how much a frame's class vote for a voxel counts (MapConfig.vote_weight)")
     ap.add_argument("--every", type=int, default=1, help="score every n-th frame (all are mapped)")
     args = ap.parse_args(argv)
     try:
@@ -112,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     model, _ = load_default_model()
     predictor = Predictor(model)
-    tsdf = SemanticTSDF(MapConfig(voxel_size=args.voxel_size, label_band_voxels=args.label_band))
+    tsdf = SemanticTSDF(MapConfig(voxel_size=args.voxel_size, label_band_voxels=args.label_band,
+                                vote_weight=args.vote_weight))
     y_stars = []
     for frame in tqdm(reader, total=len(reader), desc="segment+integrate"):
         y_stars.append(predictor.predict(frame.rgb))
@@ -129,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         for tally in (tallies.setdefault(name, _Tally()), total):
             tally.add(y_stars[i], rendered.labels, frame.semantic_gt, rendered.depth, frame.depth, rendered.hit,
                       tolerance)
-    print(f"\n{args.bag}: {len(reader)} frames, voxel {args.voxel_size:g} m, scored every {args.every}")
+    print(f"\n{args.bag}: {len(reader)} frames, voxel {args.voxel_size:g} m, votes by {args.vote_weight}, "
+          f"scored every {args.every}")
     print(f"{'frames':>8} {'Y*':>7} {'Y^MC':>7} {'diff':>7} {'fixed%':>7} {'broke%':>7} {'front%':>7} {'behind%':>7}")
     for name, tally in tallies.items():
         print(tally.row(name))

@@ -172,8 +172,8 @@ def test_random_label_noise_is_mostly_removed(frames):
 def test_update_rules_store_their_increments_and_agree_on_argmax(frames):
     rng = np.random.default_rng(1)
     labels = [np.where(rng.random(f.semantic_gt.shape) < 0.3, rng.integers(1, 41, f.semantic_gt.shape), f.semantic_gt) for f in frames[:12]]
-    log_map = build(frames[:12], labels, update_rule="log_likelihood", evidence_dtype="float32")
-    count_map = build(frames[:12], labels, update_rule="count", evidence_dtype="float32")
+    log_map = build(frames[:12], labels, update_rule="log_likelihood", evidence_dtype="float32", vote_weight="frame")
+    count_map = build(frames[:12], labels, update_rule="count", evidence_dtype="float32", vote_weight="frame")
     p, c = 0.8, 40
     delta = np.log(p) - np.log((1 - p) / (c - 1))
     assert log_map.evidence_increment == pytest.approx(delta, rel=1e-6)
@@ -200,6 +200,38 @@ def test_cached_labels_are_the_evidence_argmax(frames):
     assert np.all(cache[~has] == 0)
     # Ties may resolve to any of the tied classes: check the cached class holds the maximum.
     assert np.all(ev[has, cache[has].astype(np.int64) - 1] == ev[has].max(1))
+
+
+def _looking_at_a_wall(distance: float, x: float = 0.0) -> np.ndarray:
+    """T_world_camera of a camera at (x, 0, 5 - distance) looking along +z at the wall z = 5."""
+    pose = np.eye(4)
+    pose[:3, 3] = (x, 0.0, 5.0 - distance)
+    return pose
+
+
+@pytest.mark.parametrize("vote_weight, wins", [("frame", 2), ("rays", 1)])
+def test_vote_weight_frame_counts_views_and_rays_counts_pixels(vote_weight, wins):
+    # A wall seen from 1 m as class 1 and from 4 m, twice, as class 2: two frames outvote one, but the near
+    # frame's (5 / 1)^2 = 25 rays a voxel outweigh the far ones' 2 x (5 / 4)^2.
+    k = DEFAULT_INTRINSICS
+    tsdf = SemanticTSDF(MapConfig(vote_weight=vote_weight))
+    for distance, x, label in ((1.0, 0.0, 1), (4.0, -0.1, 2), (4.0, 0.1, 2)):
+        depth = np.full((k.height, k.width), distance, np.float32)
+        assert tsdf.integrate(depth, k, _looking_at_a_wall(distance, x), np.full(depth.shape, label, np.uint8))
+    labels = LabelRenderer(tsdf).render(k, _looking_at_a_wall(1.0)).labels
+    assert np.mean(labels == wins) > 0.95
+    with pytest.raises(ValueError, match="vote_weight"):
+        MapConfig(vote_weight="pixels")
+
+
+def test_ray_weighted_votes_stay_finite_in_float16():
+    k = DEFAULT_INTRINSICS
+    tsdf = SemanticTSDF(MapConfig(vote_weight="rays"))
+    depth = np.full((k.height, k.width), 0.2, np.float32)  # nearer than depth_max / 10: the largest weight
+    for i in range(20):
+        tsdf.integrate(depth, k, _looking_at_a_wall(0.2, 0.001 * i), np.full(depth.shape, 1 + i % 2, np.uint8))
+    ev = tsdf.evidence().astype(np.float32)
+    assert np.isfinite(ev).all() and 0 < ev.max() <= 2 * 1024
 
 
 def test_unlabeled_never_updates(frames):
@@ -441,8 +473,9 @@ def test_reference_renderer_rebuilds_after_new_frames(frames):
 
 @pytest.fixture(scope="module")
 def partial_map(frames) -> SemanticTSDF:
-    """A map of the first 6 frames: later views see its edge, so Y^MC has holes to fill."""
-    return build(frames[:6])
+    """A map of the first 6 frames: later views see its edge, so Y^MC has holes to fill. Votes by frame, the
+    map that test_fill_none_is_the_unfilled_renderer_exactly's digest was taken of."""
+    return build(frames[:6], vote_weight="frame")
 
 
 def test_fill_none_is_the_unfilled_renderer_exactly(partial_map, frames):

@@ -9,13 +9,17 @@ from uda_ros.errors import check_all
 
 UpdateRule = Literal["log_likelihood", "count"]
 EvidenceDtype = Literal["float16", "float32"]
+VoteWeight = Literal["frame", "rays"]
+VOTE_WEIGHTS: tuple[str, ...] = ("frame", "rays")
+#: "rays" weights never exceed this (a view from depth_max / 10 or nearer), which keeps float16 evidence in range.
+MAX_RAY_WEIGHT = 100.0
 McFill = Literal["nearest", "none"]
 MC_FILL_MODES: tuple[str, ...] = ("nearest", "none")
 
 
 @dataclass(frozen=True)
 class MapConfig:
-    """Semantic TSDF map parameters; defaults are the method's (5 cm voxels, Kimera-Semantics p = 0.8)."""
+    """Semantic TSDF map parameters; defaults are the method's (5 cm voxels, Kimera-Semantics p = 0.8, votes by ray)."""
 
     #: Voxel edge length in metres (the method uses 0.05; 0.03 for finer maps).
     voxel_size: float = 0.05
@@ -34,6 +38,12 @@ class MapConfig:
     #: log((1 - p) / (C - 1)) to the others, stored as the difference on the observed class only);
     #: "count": add 1 to the observed class.
     update_rule: UpdateRule = "log_likelihood"
+    #: How much one frame's observation of a voxel counts. "frame" (Kimera's fast and merged integrators):
+    #: the same in every frame that sees the voxel. "rays" (Kimera's simple integrator, which updates a voxel
+    #: once for every pixel ray through it): in proportion to the pixels the voxel covers, (depth_max / z)^2
+    #: for a voxel z metres from the camera, at most MAX_RAY_WEIGHT; so a few near views in which a small
+    #: thing fills many pixels outweigh the many far ones in which it is a few pixels the network misreads.
+    vote_weight: VoteWeight = "rays"
     #: p of the log-likelihood rule: probability that an observed label is right.
     label_confidence: float = 0.8
     #: C: number of classes that carry evidence (NYU40 ids 1..40; id 0 never updates).
@@ -57,6 +67,7 @@ class MapConfig:
             "need 0 <= depth_min < depth_max": 0 <= self.depth_min < self.depth_max,
             "block_resolution must be 8 or 16": self.block_resolution in (8, 16),
             "update_rule must be log_likelihood or count": self.update_rule in ("log_likelihood", "count"),
+            "vote_weight must be frame or rays": self.vote_weight in VOTE_WEIGHTS,
             "label_confidence must be in (1/num_classes, 1)": 1.0 / self.num_classes < self.label_confidence < 1.0,
             "num_classes must be in 2..255": 2 <= self.num_classes <= 255,
             "evidence_dtype must be float16 or float32": self.evidence_dtype in ("float16", "float32"),

@@ -13,7 +13,9 @@ convention is a bias below half a pixel. The voxel is updated with that pixel's 
 pixel has valid depth d, the voxel is in front of the camera and in the truncation band
 |d - z_voxel| < truncation, and the label is not 0 (unlabeled never updates). So each voxel
 takes at most one observation per frame (Kimera's "fast" integrator instead bundles rays per
-voxel and keeps the most frequent label: also one update per voxel per frame).
+voxel and keeps the most frequent label: also one update per voxel per frame). MapConfig.vote_weight
+"rays" (the default) weighs it by the pixels the voxel covers, as Kimera's simple integrator's one
+update per ray does; "frame" counts it once.
 
 Update rules (MapConfig.update_rule):
 * "log_likelihood" (Kimera-Semantics): add log p to the observed class and log((1-p)/(C-1)) to
@@ -46,7 +48,7 @@ import open3d.core as o3c
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.io.atomic import atomic_path
-from uda_ros.mapping.config import MapConfig
+from uda_ros.mapping.config import MAX_RAY_WEIGHT, MapConfig
 
 #: Evidence value at which a voxel's row is halved: float16 stays exact for +1 steps below 2048.
 EVIDENCE_CAP = {"float16": 1024.0, "float32": float(2**20)}
@@ -378,16 +380,21 @@ class SemanticTSDF:
         vpb = self._voxels_per_block
         voxel = buf[sel // vpb] * vpb + sel % vpb
         cls = lab.ravel()[sel].astype(np.int64) - 1
-        self._add_evidence(voxel, cls)
+        weight = None
+        if self.cfg.vote_weight == "rays":
+            weight = np.minimum(np.square(np.float32(self.cfg.depth_max) / zc.ravel()[sel]), np.float32(MAX_RAY_WEIGHT))
+        self._add_evidence(voxel, cls, weight)
 
-    def _add_evidence(self, voxel: np.ndarray, cls: np.ndarray) -> None:
-        """Add the increment to class cls of each (distinct) voxel and keep the cached argmax right."""
+    def _add_evidence(self, voxel: np.ndarray, cls: np.ndarray, weight: np.ndarray | None = None) -> None:
+        """Add the increment (times weight, per voxel) to class cls of each (distinct) voxel and keep the
+        cached argmax right."""
         ev = self.evidence()
         cache = self.voxel_labels()
         c = self.cfg.num_classes
         flat = ev.reshape(-1)
         lin = voxel * c + cls
-        new = flat[lin] + ev.dtype.type(self.evidence_increment)
+        step = self.evidence_increment if weight is None else weight * np.float32(self.evidence_increment)
+        new = flat[lin] + np.asarray(step).astype(ev.dtype)
         flat[lin] = new
         current = cache[voxel].astype(np.int64)
         best = flat[voxel * c + np.maximum(current - 1, 0)]

@@ -3,7 +3,6 @@ a round reports (graph/replay.py, graph/rounds.py, graph/trainer_round.py, io/si
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.replay import ReplayBuffer, evenly, quotas
 from uda_ros.graph.rounds import Round, RoundConfig, RoundScheduler, SequenceInfo
-from uda_ros.graph.trainer_round import RoundRecord, bag_test_frames, keep_last_models, rooms_seen
+from uda_ros.graph.trainer_round import RoundRecord, bag_test_frames, rooms_seen
 from uda_ros.io.sim_rooms import played_rooms, room_starts
 from uda_ros.pipeline.stages import evaluate_models
 
@@ -62,9 +61,7 @@ def test_previous_rounds_train_the_new_keyframes_and_the_replay_memory():
     r2 = s.start_round(final=True)
     assert sorted(s.groups[k] for k in r2.replay) == [0, 0, 1]  # both rooms kept, the first one the larger share
     members = list(s.replay.members)
-    assert not r2.nothing_new
-    again = s.start_round(final=True)  # the walk ended on a round: the memory again, the models kept
-    assert set(again.keyframes) == set(members) and again.nothing_new
+    assert set(s.start_round(final=True).keyframes) == set(members)  # nothing new: the memory again
     bare = online(replay=0)
     for k in range(4):
         bare.add_keyframe(k)
@@ -132,7 +129,6 @@ def test_keyframe_cap_drops_the_oldest_keyframes_not_in_the_replay_memory():
 def test_round_and_sequence_json_carry_the_continual_fields():
     rnd = Round(2, (5, 7, 9), False, continual="previous", replay=(5,), coalesced=1)
     assert Round.from_json(rnd.to_json()) == rnd
-    assert Round.from_json(dataclasses.replace(rnd, nothing_new=True).to_json()).nothing_new
     with pytest.raises(ValueError, match="continual"):
         Round.from_json('{"index": 0, "keyframes": [1], "final": false, "continual": "sometimes"}')
     seq = SequenceInfo(frames=6, test_start_ns=40, rooms=((10, 0), (20, 1), (40, 0), (50, 1)))
@@ -196,19 +192,6 @@ def test_round_record_lists_entries_and_prunes_old_checkpoints(tmp_path):
     assert record.prune_checkpoints(before=2) == 2
     assert not (record.dir(1) / "mc.pt").exists() and (record.dir(2) / "mc.pt").exists()
     assert (record.dir(0) / "done.json").exists()  # the reports stay
-
-
-def test_a_final_round_with_nothing_new_keeps_the_last_rounds_models(tmp_path):
-    record = RoundRecord(tmp_path)
-    record.dir(0).mkdir(parents=True)
-    (record.dir(0) / "mc.pt").write_bytes(b"round 0's mc")
-    record.mark_done(0, record.dir(0) / "mc.pt", {"mc": record.dir(0) / "mc.pt"}, tmp_path / "r.json")
-    said = []
-    keep_last_models(Round(1, (3, 4), True, nothing_new=True), record, said.append)
-    assert (record.dir(1) / "mc.pt").read_bytes() == b"round 0's mc"  # run_round loads it instead of training
-    assert "keeping its models of mc" in said[0]
-    keep_last_models(Round(1, (3, 4), True, nothing_new=True), RoundRecord(tmp_path / "none"), said.append)
-    assert len(said) == 1  # no finished round: nothing to keep, the round trains
 
 
 def test_frame_store_forgets_a_dropped_keyframe(tmp_path):

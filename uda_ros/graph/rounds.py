@@ -234,9 +234,6 @@ class Round:
     replay: tuple[int, ...] = ()
     #: Due rounds that never started because the trainer was busy, folded into this one.
     coalesced: int = 0
-    #: A final round of a walk that ended on a round: every keyframe was in an earlier round, so the trainer
-    #: keeps the last round's models (scores them and writes the report) instead of training them again.
-    nothing_new: bool = False
 
     def to_json(self) -> str:
         return json.dumps({**asdict(self), "keyframes": list(self.keyframes), "unposed": list(self.unposed),
@@ -248,7 +245,7 @@ class Round:
         try:
             data = json_object(text, {"index": int, "keyframes": list, "final": bool, "map_snapshot": str,
                                       "map_frames_integrated": int, "voxel_size": (int, float), "unposed": list,
-                                      "continual": str, "replay": list, "coalesced": int, "nothing_new": bool},
+                                      "continual": str, "replay": list, "coalesced": int},
                                required=("index", "keyframes", "final"))
             keyframes, unposed, replay = data["keyframes"], data.get("unposed") or [], data.get("replay") or []
             if not all(_is_count(s) for s in (*keyframes, *unposed, *replay)):
@@ -263,8 +260,7 @@ class Round:
             raise ValueError(f"not a round announcement: {exc}") from None
         return cls(data["index"], tuple(keyframes), data["final"], data.get("map_snapshot") or "",
                    data.get("map_frames_integrated") or 0, data.get("voxel_size"), tuple(unposed),
-                   data.get("continual") or "cumulative", tuple(replay), data.get("coalesced") or 0,
-                   bool(data.get("nothing_new")))
+                   data.get("continual") or "cumulative", tuple(replay), data.get("coalesced") or 0)
 
 
 class RoundScheduler:
@@ -353,7 +349,7 @@ class RoundScheduler:
         else:
             replay, keyframes = (), tuple(self.trained + taken)
         r = Round(self.rounds_started, keyframes, final, continual="previous" if previous else "cumulative",
-                  replay=replay, coalesced=coalesced, nothing_new=online and not taken and self.rounds_started > 0)
+                  replay=replay, coalesced=coalesced)
         self.rounds_started += 1
         self.trained += taken
         self._since_round = left

@@ -13,7 +13,6 @@ On disk, under the trainer's state directory (so that a restart loses nothing al
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo
-from uda_ros.io.atomic import atomic_path, write_json
+from uda_ros.io.atomic import write_json
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.round import RoundData, RoundOutcome, run_round
 
@@ -223,22 +222,6 @@ def start_models(rnd: Round, record: RoundRecord, strategies: Sequence[str], mod
     return models
 
 
-def keep_last_models(rnd: Round, record: RoundRecord, log: Callable[[str], None]) -> None:
-    """Copies the newest finished round's checkpoints into rnd's directory, where run_round loads them
-    instead of training (a strategy without one there trains as usual)."""
-    last = record.last_done()
-    if last is None:
-        return
-    kept = []
-    for strategy, path in last["checkpoints"].items():
-        if Path(path).is_file() and not (target := record.dir(rnd.index) / f"{strategy}.pt").is_file():
-            with atomic_path(target) as tmp:
-                shutil.copyfile(path, tmp)
-            kept.append(strategy)
-    log(f"round {rnd.index}: no keyframe that round {last['round']} did not train on; keeping its models of "
-        f"{', '.join(kept) or 'none'}")
-
-
 def round_entry(rnd: Round, keyframes: int, outcome: RoundOutcome, seen: Sequence[int],
                 source: Mapping[str, float]) -> dict[str, Any]:
     """The round's entry of report.json "rounds" (docs/CONTRACT.md section 4)."""
@@ -281,8 +264,6 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
     from uda_ros.pipeline.stages import evaluate_models
 
     t_round = time.perf_counter()
-    if rnd.nothing_new:
-        keep_last_models(rnd, record, log)
     stamps, data = gather_round(rnd, frames, record.labels(rnd.index), cfg, log)
     data.rehearsal = list(rehearsal)
     strategies = cfg.round_strategies()

@@ -51,27 +51,45 @@ def test_same_config_gives_identical_frames(target_frames):
     assert _digest(other) != _digest(target_frames)
 
 
-# Frame digests of a tiny scan of each room type in each domain. A change to scene generation
-# shows here first; when it is meant, bump SIM_VERSION (stale bags are then rewritten) and
-# replace the digests.
-_PINNED_DIGESTS = {
-    ("bedroom", "source"): "7f11987e0e970a7ee22144000fb9cadeaed912d5366c84a1e268ffbbe1cd392d",
-    ("bedroom", "target"): "dd842ab1e42fd1461431b83c8793bb6bea2f32d544944b91bcd7cf4ebb78e1b7",
-    ("living_room", "source"): "5962bc454288fec66194936fec646009ff7f105be916f855b8ca914a4396f239",
-    ("living_room", "target"): "0e37310ba3b1a0ceb7a2e2850ae83b07a4c08352783900ae25a1fbb9b3620af1",
-    ("kitchen", "source"): "d5ef430e52f0946107eaecd75d2dd2a108ffea061368f155a61a38ac735544fa",
-    ("kitchen", "target"): "9899bd236551dc0ee011014eb1e05c8e24aee806f1a516d6322b0cbd3c1bd080",
-    ("bathroom", "source"): "97f7f11b3c07823fceba545c1c379d3c743ef6e8d8219ae292d5870f94e49116",
-    ("bathroom", "target"): "1a014ea16a6d4c341193caa9a6b06320dc3c19888af4d1850d9d4b2c21aece7b",
-    ("office", "source"): "bee85be868c7ee643005e051d46b46d5b7cd7ce4f79dd9a1225b5ab56349218b",
-    ("office", "target"): "645bf7ef9b343fabd4b717b5da0d7bde9dcdb0677ca445a181e76710a869a9de",
+# What a tiny scan (3 frames, 64x48) of each room type in each domain shows: a change to scene generation
+# shows here first; when it is meant, bump SIM_VERSION (stale bags are then rewritten) and replace these.
+# Not byte digests: ray casting (Embree) and numpy's vectorised maths differ in the last bits between CPUs
+# (AVX2 against AVX-512), which moves a few edge pixels and the rounding of a few colours.
+_PINNED_SCANS = {
+    ("bedroom", "source"): {"labels": {"1": 3697, "2": 3583, "9": 985, "19": 110, "32": 37, "38": 804}, "instances": 7, "rgb": [133.22, 107.94, 88.52], "depth": 1.9149, "t": [3.1058, 1.9795, 1.586]},
+    ("bedroom", "target"): {"labels": {"1": 3793, "2": 3549, "9": 985, "32": 85, "38": 804}, "instances": 6, "rgb": [88.77, 81.74, 79.86], "depth": 1.9133, "t": [3.1058, 1.9795, 1.586]},
+    ("living_room", "source"): {"labels": {"1": 712, "2": 3586, "3": 2121, "8": 1221, "25": 1576}, "instances": 6, "rgb": [117.27, 83.02, 47.0], "depth": 1.8587, "t": [1.3269, 1.8959, 1.4231]},
+    ("living_room", "target"): {"labels": {"1": 3093, "2": 4054, "8": 1221, "10": 208, "23": 555, "29": 85}, "instances": 48, "rgb": [85.23, 71.67, 64.52], "depth": 1.9674, "t": [1.3269, 1.8959, 1.4231]},
+    ("kitchen", "source"): {"labels": {"1": 3756, "2": 1835, "3": 1342, "9": 751, "12": 627, "16": 813, "40": 92}, "instances": 9, "rgb": [116.63, 105.21, 86.83], "depth": 1.6268, "t": [3.2037, 2.3432, 1.4996]},
+    ("kitchen", "target"): {"labels": {"1": 3858, "2": 1835, "3": 1185, "9": 751, "12": 682, "16": 813, "40": 92}, "instances": 9, "rgb": [88.08, 89.03, 79.29], "depth": 1.6348, "t": [3.2037, 2.3432, 1.4996]},
+    ("bathroom", "source"): {"labels": {"1": 7570, "2": 1443, "39": 203}, "instances": 4, "rgb": [127.28, 115.04, 99.6], "depth": 1.4521, "t": [1.3447, 1.1699, 1.3489]},
+    ("bathroom", "target"): {"labels": {"1": 6987, "2": 1407, "3": 457, "12": 365}, "instances": 5, "rgb": [86.0, 83.62, 83.87], "depth": 1.4361, "t": [1.3447, 1.1699, 1.3489]},
+    ("office", "source"): {"labels": {"1": 3667, "5": 404, "9": 5136, "14": 9}, "instances": 4, "rgb": [108.51, 112.72, 118.96], "depth": 1.4942, "t": [3.3358, 2.2906, 1.5675]},
+    ("office", "target"): {"labels": {"1": 3840, "5": 210, "9": 5136, "14": 30}, "instances": 4, "rgb": [83.53, 83.4, 82.04], "depth": 1.5206, "t": [3.3358, 2.2906, 1.5675]},
 }
 
 
-@pytest.mark.parametrize("room_type, domain", list(_PINNED_DIGESTS))
-def test_scenes_match_pinned_digests(room_type, domain):
-    cfg = SimConfig(domain=domain, seed=ROOM_TYPES.index(room_type), frames=3, width=64, height=48)
-    assert _digest(iter_frames(cfg)) == _PINNED_DIGESTS[room_type, domain]
+def _scan_summary(frames) -> dict:
+    hist = np.zeros(41, np.int64)
+    for f in frames:
+        hist += np.bincount(f.semantic_gt.ravel(), minlength=41)
+    return {"labels": {str(c): int(n) for c, n in enumerate(hist) if n},
+            "instances": len(np.unique(np.concatenate([f.instance_gt.ravel() for f in frames]))),
+            "rgb": [float(np.mean([f.rgb[..., c].mean() for f in frames])) for c in range(3)],
+            "depth": float(np.mean([f.depth[f.depth > 0].mean() for f in frames])), "t": frames[-1].pose[:3, 3]}
+
+
+@pytest.mark.parametrize("room_type, domain", list(_PINNED_SCANS))
+def test_scenes_match_pinned_scans(room_type, domain):
+    frames = list(iter_frames(SimConfig(domain=domain, seed=ROOM_TYPES.index(room_type), frames=3, width=64, height=48)))
+    got, want = _scan_summary(frames), _PINNED_SCANS[room_type, domain]
+    classes = set(got["labels"]) | set(want["labels"])
+    moved = sum(abs(got["labels"].get(c, 0) - want["labels"].get(c, 0)) for c in classes)
+    assert moved <= 0.005 * 3 * 64 * 48, (got["labels"], want["labels"])  # an object moved, or a class changed
+    assert abs(got["instances"] - want["instances"]) <= 1
+    np.testing.assert_allclose(got["rgb"], want["rgb"], atol=0.3)
+    assert got["depth"] == pytest.approx(want["depth"], abs=2e-3)
+    np.testing.assert_allclose(got["t"], want["t"], atol=1e-3)
 
 
 def test_frame_contents(target_frames):

@@ -200,11 +200,11 @@ for node in "${NODES[@]}"; do
   esac
 done
 
-stop_all() {  # SIGINT, then up to 30 s, then SIGKILL; returns 1 when a node exited non-zero or had to be killed
+stop_nodes() {  # SIGINT to the nodes named, then up to 30 s, then SIGKILL; returns 1 when one exited non-zero or was killed
   local node status=0 deadline
-  for node in "${NODES[@]}"; do kill -INT "${PIDS[$node]}" 2>/dev/null || true; done
+  for node in "$@"; do kill -INT "${PIDS[$node]}" 2>/dev/null || true; done
   deadline=$(( SECONDS + 30 ))
-  for node in "${NODES[@]}"; do
+  for node in "$@"; do
     while kill -0 "${PIDS[$node]}" 2>/dev/null && [ $SECONDS -lt $deadline ]; do sleep 0.2; done
     if kill -0 "${PIDS[$node]}" 2>/dev/null; then
       echo "[run_graph] $node did not stop after SIGINT: killed" >&2
@@ -216,6 +216,13 @@ stop_all() {  # SIGINT, then up to 30 s, then SIGKILL; returns 1 when a node exi
       status=1
     fi
   done
+  return $status
+}
+stop_all() {  # the recorder last: what the others sent before they stopped is still taken off the wire and written
+  local node others=() status=0
+  for node in "${NODES[@]}"; do [ "$node" = bag_recorder_node ] || others+=("$node"); done
+  stop_nodes "${others[@]}" || status=1
+  if [ -n "${PIDS[bag_recorder_node]:-}" ]; then stop_nodes bag_recorder_node || status=1; fi
   return $status
 }
 trap 'echo "[run_graph] interrupted" >&2; stop_all || true; exit 1' INT TERM

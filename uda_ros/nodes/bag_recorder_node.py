@@ -59,6 +59,10 @@ def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
 
 
 class BagRecorderNode(Node):
+    #: Seconds the node goes on recording after SIGINT/SIGTERM (rc.run): messages sent just before the graph
+    #: stopped (the last model update) may still wait in the queue behind a burst of label images.
+    drain_s = 1.0
+
     def __init__(self) -> None:
         super().__init__("bag_recorder_node")
         p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731

@@ -418,9 +418,15 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
         warn = WarnOnce(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
+        drain_until = None
+        while rclpy.ok():
+            if stop.is_set():
+                # A node with drain_s (the recorder) goes on taking what is already on the wire that long.
+                drain_until = drain_until or time.monotonic() + getattr(node, "drain_s", 0.0)
+                if time.monotonic() >= drain_until:
+                    break
             try:
-                executor.spin_once(timeout_sec=0.1)
+                executor.spin_once(timeout_sec=0.1 if drain_until is None else 0.02)
             except Exception as exc:  # noqa: BLE001 - an unguarded callback (timer, service) must not end the node
                 warn.error("callback", exc, what="callback skipped")
     except InputError as exc:

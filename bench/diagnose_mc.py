@@ -49,7 +49,6 @@ class _Tally:
         self.pt, self.mc = ConfusionMatrix(), ConfusionMatrix()
         self.fixed = self.broken = self.scored = 0
         self.front = self.behind = self.hits = 0
-        self.by_depth = np.zeros((len(DEPTH_BINS) - 1, 3), np.int64)  # per bin: scored, Y* right, Y^MC right
         self.class_seen = np.zeros((3, len(NYU40_NAMES)), np.int64)  # per gt class: pixels, with depth, with a map hit
         # per depth bin and gt class: pixels, Y* right, Y^MC right, frames that see the class in the bin
         self.class_depth = np.zeros((len(DEPTH_BINS) - 1, len(NYU40_NAMES), 4), np.int64)
@@ -72,10 +71,11 @@ class _Tally:
         bins = np.digitize(depth, DEPTH_BINS) - 1
         for b in range(len(DEPTH_BINS) - 1):
             at = sensed & (bins == b)
-            self.by_depth[b] += (int(at.sum()), int((at & (y_star == gt)).sum()), int((at & (y_mc == gt)).sum()))
-            for col, mask in enumerate((at, at & (y_star == gt), at & (y_mc == gt))):
-                self.class_depth[b, :, col] += np.bincount(gt[mask], minlength=len(NYU40_NAMES))
-            self.class_depth[b, :, 3] += np.bincount(gt[at], minlength=len(NYU40_NAMES)) > 0
+            pixels = np.bincount(gt[at], minlength=len(NYU40_NAMES))
+            self.class_depth[b, :, 0] += pixels
+            self.class_depth[b, :, 1] += np.bincount(gt[at & (y_star == gt)], minlength=len(NYU40_NAMES))
+            self.class_depth[b, :, 2] += np.bincount(gt[at & (y_mc == gt)], minlength=len(NYU40_NAMES))
+            self.class_depth[b, :, 3] += pixels > 0
 
     def row(self, name: str) -> str:
         pct = lambda n, d: 100.0 * n / max(d, 1)  # noqa: E731
@@ -142,9 +142,10 @@ def main(argv: list[str] | None = None) -> int:
         print(total.row("all"))
     print("\npixel accuracy by the depth the camera saw (% of scored pixels in the bin):")
     print(f"{'depth m':>10} {'pixels%':>8} {'Y*':>7} {'Y^MC':>7}")
-    for b, (n, right_pt, right_mc) in enumerate(total.by_depth):
+    by_depth = total.class_depth[..., :3].sum(1)  # per bin: scored, Y* right, Y^MC right (every class)
+    for b, (n, right_pt, right_mc) in enumerate(by_depth):
         lo, hi = DEPTH_BINS[b], DEPTH_BINS[b + 1]
-        print(f"{lo:4.2f}-{hi:<5.2f} {100.0 * n / max(total.by_depth[:, 0].sum(), 1):8.1f} "
+        print(f"{lo:4.2f}-{hi:<5.2f} {100.0 * n / max(by_depth[:, 0].sum(), 1):8.1f} "
               f"{100.0 * right_pt / max(n, 1):7.1f} {100.0 * right_mc / max(n, 1):7.1f}")
     pt, mc = total.pt.per_class(), total.mc.per_class()
     losses = sorted((mc.get(c, 0.0) - pt.get(c, 0.0), c) for c in set(pt) | set(mc))
@@ -156,8 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         _, with_depth, with_hit = total.class_seen[:, NYU40_ID[c]] / max(total.class_seen[0, NYU40_ID[c]], 1)
         print(f"  {c:>16}  Y*: {labelled_as(total.pt, c)}; Y^MC: {labelled_as(total.mc, c)}; "
               f"{100 * with_depth:.0f}% with depth, {100 * with_hit:.0f}% with a map hit")
-    # The map gets one vote per view and voxel, so a class Y* gets right mostly from near (where it fills
-    # many pixels but few views) can lose to the far views: pixels/frame against frames per bin shows it.
+    # With --vote-weight frame the map gets one vote per view and voxel, so a class Y* gets right mostly from
+    # near (where it fills many pixels but few views) can lose to the far views: pixels/frame against frames
+    # per bin shows it.
     print("\nthe classes lost most by the depth the camera saw: pixels %, frames, pixels a frame, Y* right %, Y^MC right %:")
     for _, c in losses[:4]:
         cd = total.class_depth[:, NYU40_ID[c]]

@@ -102,7 +102,7 @@ trainer_node:
     freeze_batchnorm: true         # BatchNorm statistics frozen while fine-tuning (batch 4 of one room)
     train_workers: 0               # processes fine-tuning strategies side by side (0: one per strategy up to one per core)
     test_bag: ""                   # score every round on this bag from disk (run_graph.sh --rounds-every: BAG2)
-    source_test_bag: ""            # source-domain frames every round is scored on (forgetting; run_graph.sh makes them)
+    source_test_bags: []           # source-domain bags every round is scored on (forgetting; run_graph.sh makes them)
     source_replay: 0               # labelled source-domain frames every round also fine-tunes on (run_graph.sh --source-replay)
     source_replay_bags: []         # the bags they are picked from, evenly (e.g. rooms the source model was trained on)
     color_transport: raw

@@ -13,8 +13,8 @@
 # --rounds-every N: a round every N keyframes while mapping (and the final one), continual: each fine-tunes the
 #   round before's models on its new keyframes plus a replay memory of M earlier ones balanced over the rooms
 #   (--replay, default 100; 0: none); --continual cumulative: each from the source model on every keyframe. Every
-#   round's models are scored on BAG2 read from disk (rooms seen / not yet entered) and on 20 source-domain frames
-#   (RUNDIR/source_test, forgetting): report.json "rounds" and rounds.png (docs/ROBOT.md).
+#   round's models are scored on BAG2 read from disk (rooms seen / not yet entered) and on 100 source-domain frames
+#   of the 5 held-out source rooms (RUNDIR/source_test, forgetting): report.json "rounds" and rounds.png (docs/ROBOT.md).
 # --source-replay K: every round also fine-tunes on K labelled source-domain frames, picked evenly from 5 rooms the
 #   default model was trained on (one of each type, written into RUNDIR/source_replay); against forgetting.
 # RUNDIR defaults to runs/NAME (NAME: the bag's name); it must not exist unless --resume is given.
@@ -95,6 +95,21 @@ case "$SELECT" in
      NODES=("${chosen[@]}") ;;
 esac
 read -ra NODES <<< "${NODES[*]}"  # drop the blank that robot's removal leaves
+# source_bags DIR SEEDS FRAMES PERIOD: one source-domain bag RUN/DIR/seedN per seed of uda_ros.sim.seeds.SEEDS
+# (an expression such as 'SOURCE_TRAIN_SEEDS[:5]'), kept when current; prints their paths joined by commas, for a
+# string-array parameter (in $(...), so a failure prints the error and returns 1 for the caller to exit).
+source_bags() {
+  local seed seeds bags=()
+  seeds="$("$ROOT/.venv/bin/python" -c "from uda_ros.sim import seeds; print(*seeds.$2)")" \
+    || { echo "run_graph: error: no seeds uda_ros.sim.seeds.$2" >&2; return 1; }
+  for seed in $seeds; do
+    "$ROOT/.venv/bin/uda-ros" sim --domain source --seed "$seed" --frames "$3" --frame-period "$4" \
+      --out "$RUN/$1/seed$seed" --keep-current >/dev/null 2>&1 \
+      || { echo "run_graph: error: could not write the source-domain frames $RUN/$1/seed$seed" >&2; return 1; }
+    bags+=("$RUN/$1/seed$seed")
+  done
+  (IFS=,; echo "${bags[*]}")
+}
 has() { case " ${NODES[*]} " in *" $1 "*) return 0 ;; esac; return 1; }
 if { has mapping_node && ! has render_node; } || { has render_node && ! has mapping_node; }; then
   die "--nodes: mapping_node and render_node run on one host (the render node reads the mapper's map snapshot file; docs/ROBOT.md)"
@@ -153,25 +168,16 @@ if [ -n "$ROUNDS_EVERY" ]; then  # before the user's -p, which come later on the
   if has trainer_node; then
     trainer=""
     [ -z "$TEST_BAG" ] || trainer+=$'\n'"test_bag:=$TEST_BAG"
-    if [ ! -f "$RUN/source_test/sim.json" ]; then  # the forgetting set: 20 frames of a held-out source room
-      "$ROOT/.venv/bin/uda-ros" sim --domain source --seed "$("$ROOT/.venv/bin/python" -c \
-        'from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS as s; print(s[0])')" --frames 20 --out "$RUN/source_test" \
-        >/dev/null 2>&1 || die "could not write the source-domain test frames $RUN/source_test"
-    fi
-    EXTRA[trainer_node]="$trainer"$'\n'"source_test_bag:=$RUN/source_test${EXTRA[trainer_node]:-}"
+    # The forgetting set: the 5 held-out source rooms (one of each type), 20 frames 1 s apart in each, as the
+    # model card measures the source model (20 frames 0.1 s apart would be 2 s of one corner of a room).
+    list="$(source_bags source_test SOURCE_EVAL_SEEDS 20 1.0)" || exit 2
+    EXTRA[trainer_node]="$trainer"$'\n'"source_test_bags:=[$list]${EXTRA[trainer_node]:-}"
   fi
 fi
 if [ "$SOURCE_REPLAY" != 0 ] && has trainer_node; then
   [[ "$SOURCE_REPLAY" =~ ^[0-9]+$ ]] || die "--source-replay needs a frame count, got '$SOURCE_REPLAY'"
   # Three times the frames picked, so that those picked are 0.3 s apart along each walk (as pre-training samples).
-  per_room=$(( (SOURCE_REPLAY + 4) / 5 * 3 )) replay_bags=()
-  for seed in $("$ROOT/.venv/bin/python" -c 'from uda_ros.sim.seeds import SOURCE_TRAIN_SEEDS as s; print(*s[:5])'); do
-    bag="$RUN/source_replay/seed$seed"
-    "$ROOT/.venv/bin/uda-ros" sim --domain source --seed "$seed" --frames "$per_room" --out "$bag" --keep-current \
-      >/dev/null 2>&1 || die "could not write the source-domain rehearsal frames $bag"
-    replay_bags+=("$bag")
-  done
-  list="$(IFS=,; echo "${replay_bags[*]}")"
+  list="$(source_bags source_replay 'SOURCE_TRAIN_SEEDS[:5]' $(( (SOURCE_REPLAY + 4) / 5 * 3 )) 0.1)" || exit 2
   EXTRA[trainer_node]="source_replay:=$SOURCE_REPLAY"$'\n'"source_replay_bags:=[$list]${EXTRA[trainer_node]:-}"
 fi
 rm -f "$RUN/report.json" "$RUN/report.md" "$RUN/failed.json"

@@ -61,6 +61,8 @@ def test_three_continual_rounds_over_a_two_room_building(tmp_path, building, bri
     assert "round 1: continual, fine-tuning round 0's models of mc" in trainer_log
     assert "round 2: continual, fine-tuning round 1's models of mc" in trainer_log
     assert "every round also fine-tunes on 5 labelled source-domain frames of 5 bags" in trainer_log
+    # Forgetting is scored on the 5 held-out source rooms, 20 frames spread over each.
+    assert "every round is also scored on 100 source-domain frames of 5 bags (source_test_bags)" in trainer_log
     assert not (run / "trainer" / "round_000" / "mc.pt").exists()  # pruned once round 2 was done
     assert (run / "trainer" / "round_001" / "mc.pt").exists()
     updates = [m.data for m in recorded(rec)["/uda/model/update"]]

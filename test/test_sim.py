@@ -308,6 +308,25 @@ def test_cli_writes_readable_deterministic_bags(tmp_path):
     np.testing.assert_array_equal(direct[3].semantic_gt, list(BagReader(tmp_path / "a" / "seq1"))[3].semantic_gt)
 
 
+@pytest.mark.skipif(not HAVE_BAG_READER, reason="uda_ros.io.bag_reader is not available yet")
+def test_cli_frame_period_spreads_the_frames_along_the_same_walk(tmp_path):
+    from uda_ros.cli.main import main
+    from uda_ros.io.bag_reader import BagReader
+
+    args = ["sim", "--domain", "source", "--seed", "0", "--frames", "3", "--size", "32x24"]
+    assert main([*args, "--frame-period", "1.0", "--out", str(tmp_path / "slow")]) == 0
+    assert main([*args, "--out", str(tmp_path / "fast")]) == 0
+    slow, fast = list(BagReader(tmp_path / "slow")), list(BagReader(tmp_path / "fast"))
+    assert np.diff([f.stamp_ns for f in slow]).tolist() == [10**9, 10**9]
+    assert json.loads((tmp_path / "slow" / PROVENANCE_FILE).read_text())["config"]["frame_period_s"] == 1.0
+    # The same 3 frames cover ten times the walk (at ~0.3 m/s: ~0.6 m against ~0.06 m).
+    walked = [np.linalg.norm(b[-1].pose[:3, 3] - b[0].pose[:3, 3]) for b in (slow, fast)]
+    assert 0.3 < walked[0] < 1.0 and walked[1] < 0.1, walked
+    with pytest.raises(SystemExit) as bad:
+        main([*args, "--frame-period", "0", "--out", str(tmp_path / "bad")])
+    assert bad.value.code == 2 and not (tmp_path / "bad").exists()
+
+
 def test_single_sequence_writes_out_dir_itself(tmp_path):
     pytest.importorskip("uda_ros.io.bag_writer")
     paths = write_sim_bag(SimConfig(domain="source", seed=0, frames=2, width=32, height=24), tmp_path / "bag")

@@ -1,7 +1,7 @@
 """`uda-ros sim`: write a simulated ScanNet-like scan as a sensor bag (docs/CONTRACT.md section 3).
 
     uda-ros sim --domain {source,target} --seed N [--rooms K] [--frames N] [--sequences N] --out BAGDIR
-                [--pose-noise METRES DEGREES] [--pose-dropout F] [--scannet-layout] [--size WxH]
+                [--frame-period S] [--pose-noise METRES DEGREES] [--pose-dropout F] [--scannet-layout] [--size WxH]
                 [--keep-current]
 
 With --sequences N > 1 the bags are BAGDIR/seq0 .. BAGDIR/seq{N-1} (other walks through the same
@@ -36,6 +36,7 @@ def _checked(convert, valid, expected: str):
 
 _fraction = _checked(float, lambda v: 0.0 <= v < 1.0, "a number in [0, 1)")
 _non_negative = _checked(float, lambda v: v >= 0, "a number >= 0")
+_positive = _checked(float, lambda v: v > 0, "a number > 0")
 _positive_int = _checked(int, lambda v: v >= 1, "a positive integer")
 _seed = _checked(int, lambda v: v >= 0, "an integer >= 0")
 
@@ -49,7 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rooms of a building walked through one after another, joined by doorways; room 0 is "
                         "the room of --seed (default 1: that room alone)")
     parser.add_argument("--frames", type=_positive_int, default=300, metavar="N",
-                        help="frames per sequence, 0.1 s apart; about N / K in each room (default 300)")
+                        help="frames per sequence, --frame-period apart; about N / K in each room (default 300)")
+    parser.add_argument("--frame-period", type=_positive, default=0.1, metavar="S",
+                        help="seconds between frames along the walk (default 0.1, about every 3rd frame of a 30 Hz "
+                        "scan); longer covers more of a room with the same frames")
     parser.add_argument("--sequences", type=_positive_int, default=1, metavar="N",
                         help="walks through the same room or building; > 1 writes BAGDIR/seq0 .. seq{N-1} (default 1)")
     parser.add_argument("--out", required=True, metavar="BAGDIR",
@@ -77,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = SimConfig(
         domain=args.domain, seed=args.seed, frames=args.frames, rooms=args.rooms, width=args.size[0],
         height=args.size[1], pose_noise_m=args.pose_noise[0], pose_noise_deg=args.pose_noise[1],
-        pose_dropout=args.pose_dropout,
+        pose_dropout=args.pose_dropout, frame_period_s=args.frame_period,
     )
     paths = write_sim_bag(cfg, args.out, sequences=args.sequences, scannet_layout=args.scannet_layout, progress=True,
                           keep_current=args.keep_current, force=args.force)

@@ -13,7 +13,7 @@ deploy false it is not, and the robot segments (and so maps) with the source mod
 comparison that shows what the self-training loop of deployed models does. The
 final round writes RUN_DIR/report.json + report.md like `uda-ros adapt` (RUN_DIR/failed.json when it
 fails), with report.json "rounds" when there were several (each round's models scored on the rooms
-seen, the rooms not yet entered and source_test_bag); the other nodes' settings and busy seconds in it come from their /uda/status. Progress is
+seen, the rooms not yet entered and source_test_bags); the other nodes' settings and busy seconds in it come from their /uda/status. Progress is
 published on /uda/round/status (latched): collecting, training, done or failed.
 """
 
@@ -82,8 +82,8 @@ class TrainerNode(Node):
                                                    "colour/Y* were never stored")
         test_bag = p("test_bag", "", "score every round on this bag read from disk, with its rooms (an experiment's "
                                      "second walk; empty: the test frames received so far)")
-        source_bag = p("source_test_bag", "", "source-domain bag every round's models are also scored on "
-                                              "(forgetting; empty: none)")
+        source_bags = p("source_test_bags", [], "source-domain bags every round's models are also scored on, "
+                                                "their frames pooled (forgetting; empty: none)")
         source_replay = p("source_replay", 0, "labelled source-domain frames every round also fine-tunes on, against "
                                               "forgetting (0: none; picked evenly from source_replay_bags)")
         replay_bags = p("source_replay_bags", [], "bags of labelled source-domain frames (e.g. rooms the source "
@@ -107,7 +107,7 @@ class TrainerNode(Node):
         self.test_bag = Path(test_bag) if test_bag else None
         if self.test_bag is not None and not self.test_bag.exists():
             raise InputError(f"test_bag {test_bag}: no such bag")
-        self.source_frames = self._source_frames(source_bag) if source_bag else []
+        self.source_frames = self._source_frames(source_bags)
         self.rehearsal = self._rehearsal(replay_bags, source_replay)
         self.model_name = meta.get("model_name") or getattr(self.source_model, "model_name", None)
         self.state_dir = self.run_dir / "trainer"
@@ -151,11 +151,14 @@ class TrainerNode(Node):
         self._worker.start()
         self.create_timer(log_period, self._report)
 
-    def _source_frames(self, bag: str) -> list:
+    def _source_frames(self, bags: list[str]) -> list:
         from uda_ros.train.datasets import bag_frames, labeled_arrays
 
-        frames = list(zip(*labeled_arrays(bag_frames(bag), source=f"source_test_bag {bag}"), strict=True))
-        self.get_logger().info(f"every round is also scored on {len(frames)} source-domain frames of {bag}")
+        frames = [pair for bag in bags
+                  for pair in zip(*labeled_arrays(bag_frames(bag), source=f"source_test_bags {bag}"), strict=True)]
+        if frames:
+            self.get_logger().info(f"every round is also scored on {len(frames)} source-domain frames of "
+                                   f"{len(bags)} bags (source_test_bags)")
         return frames
 
     def _rehearsal(self, bags: list[str], count: int) -> list:

@@ -90,7 +90,7 @@ trainer_node:
   ros__parameters:
     model: ""                      # source checkpoint; "" = the committed default model
     strategy: ir_gi                # deployed to the segmentation node after each round
-    deploy: true                   # false: the robot keeps the source model (Y* never from an adapted one)
+    deploy: final                  # model to the segmentation node after the final round (every_round: after each; never)
     strategies: [pt, mc, ir_g, ir_i, ir_gi]   # trained and evaluated in every round (report.json)
     epochs: 10
     lr: 1.0e-05

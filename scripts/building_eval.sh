@@ -9,8 +9,9 @@
 # Runs (each into runs/building/<seed>/<run>, skipped when its report.json is newer than the bags):
 #   previous   continual rounds: each fine-tunes the round before's models on its new keyframes + the replay memory
 #   replay0    the same without the replay memory (--replay 0) and without source rehearsal
-#   no_deploy  previous, but the robot keeps the source model (trainer deploy false): Y* for the map never comes
-#              from an adapted model, so against previous it shows what that self-training loop does
+#   every_round previous, but each round's model goes to the segmentation node (trainer deploy every_round), so
+#              later Y* for the map come from adapted models: against previous (deploy final, the default: the
+#              map takes the source model's Y* all along) it shows what that self-training loop does
 #   cumulative each round from the source model on every keyframe so far
 #   offline    `uda-ros adapt` once on the whole walk (the paper's protocol)
 # --epochs: the offline run's (the paper's 10); --round-epochs: each graph round's. A continual round trains
@@ -57,9 +58,9 @@ for run in $RUNS_WANTED; do
   if fresh "$dir"; then echo "[building_eval] $run: kept ($dir)"; continue; fi
   echo "[building_eval] $run -> $dir"
   case "$run" in
-    previous|replay0|cumulative|no_deploy)
-      replay="$REPLAY" continual=previous rehearse="$SOURCE_REPLAY" deploy=true
-      [ "$run" != no_deploy ] || deploy=false
+    previous|replay0|cumulative|every_round)
+      replay="$REPLAY" continual=previous rehearse="$SOURCE_REPLAY" deploy=final
+      [ "$run" != every_round ] || deploy=every_round
       [ "$run" != replay0 ] || replay=0 rehearse=0
       [ "$run" != cumulative ] || continual=cumulative
       rm -rf "$dir"
@@ -70,7 +71,7 @@ for run in $RUNS_WANTED; do
         -p bag_player_node:test_rate:=0.0 ;;
     offline)
       "$UDA" adapt "$BAGS/seq0" --test-bag "$BAGS/seq1" --strategies "$STRATEGIES" --epochs "$EPOCHS" --out "$dir" ;;
-    *) echo "building_eval.sh: unknown run $run (previous, replay0, cumulative, no_deploy, offline)" >&2; exit 2 ;;
+    *) echo "building_eval.sh: unknown run $run (previous, replay0, cumulative, every_round, offline)" >&2; exit 2 ;;
   esac
 done
 "$ROOT/.venv/bin/python" "$ROOT/scripts/building_table.py" "$RUNS" --out "$OUT/$SEED" \

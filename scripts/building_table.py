@@ -20,6 +20,8 @@ from pathlib import Path
 from uda_ros.eval.report import rounds_table, write_text
 
 RUNS = {"previous": "continual (round before's models + replay memory)", "replay0": "continual, no replay memory",
+        "every_round": "continual, every round's model deployed (self-training loop)",
+        # deploy true/false before deploy final became the default (docs/results/building): previous was every_round
         "no_deploy": "continual, the robot keeps the source model",
         "cumulative": "cumulative (source model, every keyframe so far)", "offline": "offline, once at the end"}
 GRAPH_RUNS = [name for name in RUNS if name != "offline"]

@@ -11,7 +11,8 @@ import pytest
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.replay import ReplayBuffer, evenly, quotas
 from uda_ros.graph.rounds import Round, RoundConfig, RoundScheduler, SequenceInfo
-from uda_ros.graph.trainer_round import RoundRecord, bag_test_frames, rooms_seen
+from uda_ros.errors import InputError
+from uda_ros.graph.trainer_round import RoundRecord, bag_test_frames, publishes, rooms_seen
 from uda_ros.io.sim_rooms import played_rooms, room_starts
 from uda_ros.pipeline.stages import evaluate_models
 
@@ -234,3 +235,11 @@ def test_finetuning_starts_each_strategy_from_its_own_model():
     got, want, other = (m.state_dict() for m in (out["mc"], carried, source))
     key = next(k for k, v in want.items() if v.dtype.is_floating_point and v.numel() > 100)
     assert torch.allclose(got[key], want[key], atol=1e-6) and not torch.allclose(got[key], other[key], atol=1e-3)
+
+
+def test_deploy_modes_say_which_rounds_hand_their_model_to_the_segmentation_node():
+    assert [publishes("every_round", final) for final in (False, True)] == [True, True]
+    assert [publishes("final", final) for final in (False, True)] == [False, True]
+    assert [publishes("never", final) for final in (False, True)] == [False, False]
+    with pytest.raises(InputError, match=r"^deploy must be one of every_round, final, never, got 'true'$"):
+        publishes("true", final=True)  # the boolean of earlier versions, passed as text

@@ -65,7 +65,9 @@ def test_three_continual_rounds_over_a_two_room_building(tmp_path, building, bri
     assert "every round is also scored on 100 source-domain frames of 5 bags (source_test_bags)" in trainer_log
     assert not (run / "trainer" / "round_000" / "mc.pt").exists()  # pruned once round 2 was done
     assert (run / "trainer" / "round_001" / "mc.pt").exists()
+    # deploy final (the default): the map takes the source model's Y* all along; the final round's model goes out.
     updates = [m.data for m in recorded(rec)["/uda/model/update"]]
-    assert [u.split("/")[-2] for u in updates] == ["round_000", "round_001", "round_002"], updates
+    assert [u.split("/")[-2] for u in updates] == ["round_002"], updates
+    assert trainer_log.count("kept here (deploy final)") == 2 and report["config"]["deploy"] == "final"
     assert "round 2 done" in out
     assert (run / "logs" / "bag_player_node.log").read_text().count("pausing for round") >= 2

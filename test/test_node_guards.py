@@ -199,12 +199,15 @@ NODE = textwrap.dedent('''
 ''')
 
 
+def _node_env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp", "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "41")}
+
+
 def _probe(tmp_path: Path, mode: str) -> subprocess.Popen:
     script = tmp_path / "probe.py"
     script.write_text(NODE)
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-           "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp", "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "41")}
-    return subprocess.Popen([sys.executable, str(script), mode], env=env, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, str(script), mode], env=_node_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
 
@@ -234,3 +237,13 @@ def test_an_unguarded_timer_that_raises_does_not_stop_the_node(tmp_path):
     assert proc.returncode == 0, out
     assert "callback skipped after an unexpected error (RuntimeError: timer bug)" in out
     assert out.count("Traceback") == 1, out
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("value, message", [
+    ("false", "error: Trying to set parameter 'deploy' to 'False' of type 'BOOL', expecting type 'STRING': deploy"),
+    ("sometimes", "error: deploy must be one of every_round, final, never, got 'sometimes'")])
+def test_a_bad_trainer_parameter_ends_the_node_with_one_line_and_exit_2(tmp_path, value, message):
+    proc = subprocess.run([sys.executable, "-m", "uda_ros.nodes.trainer_node", "--ros-args", "-p", f"deploy:={value}",
+                           "-p", f"run_dir:={tmp_path}"], env=_node_env(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [message], proc.stderr

@@ -148,18 +148,18 @@ def test_run_graph_prints_progress_of_every_stage_and_records_palette_labels(tmp
 
 
 @pytest.mark.ros
-def test_with_deploy_false_the_segmentation_node_keeps_the_source_model(tmp_path, sim_bag, random_model):
+def test_with_deploy_never_the_segmentation_node_keeps_the_source_model(tmp_path, sim_bag, random_model):
     params = [f"trainer_node:model:={random_model}", f"segmentation_node:model:={random_model}",
               "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
-              "trainer_node:label_timeout_s:=30.0", "trainer_node:deploy:=false"]
+              "trainer_node:label_timeout_s:=30.0", "trainer_node:deploy:=never"]
     run, rec, stdout = run_graph_sh(tmp_path, sim_bag, params, timeout=600)
     report = json.loads((run / "report.json").read_text())
-    assert report["config"]["deploy"] is False and "mc" in report["adapted"]
+    assert report["config"]["deploy"] == "never" and "mc" in report["adapted"]
     assert (run / "trainer" / "round_000" / "mc.pt").is_file()  # trained and scored, only not deployed
-    assert not recorded(rec).get("/uda/model/update"), "deploy false must publish no model"
+    assert not recorded(rec).get("/uda/model/update"), "deploy never must publish no model"
     # The run ends as soon as the round is done: the segmentation node runs the model it is to run, the source one.
     assert "no segmentation node reported the last model" not in stdout, stdout
-    assert "kept here (deploy false)" in (run / "logs" / "trainer_node.log").read_text()
+    assert "kept here (deploy never)" in (run / "logs" / "trainer_node.log").read_text()
 
 
 @pytest.mark.slow
@@ -205,7 +205,7 @@ def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, onlin
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
               "refine_node:label_sets:=[ir_g]", "render_node:mode:=every_n_keyframes", "render_node:every_n:=10",
-              "bag_player_node:rate:=0.25"]
+              "bag_player_node:rate:=0.25", "trainer_node:deploy:=every_round"]
     run, rec, _ = run_graph_sh(tmp_path, online_bag, params, timeout=600)
 
     frames = list(BagReader(online_bag))
@@ -222,21 +222,15 @@ def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, onlin
     topics = recorded(rec)
     updates = [m.data for m in topics["/uda/model/update"]]
     assert len(updates) >= 2 and updates[0].endswith("round_000/mc.pt"), updates
-    old, new = Predictor.from_checkpoint(briefly_trained_model), Predictor.from_checkpoint(updates[0])
+    assert f"swapped in {updates[0]}" in (run / "logs" / "segmentation_node.log").read_text()
+    # Round 0's checkpoint is pruned once round 2 is done, so the evidence is against the source model: a
+    # prediction it would not have made came from an adapted model.
+    source = Predictor.from_checkpoint(briefly_trained_model)
     by_stamp = {f.stamp_ns: f for f in frames}
-    source_of = []  # per prediction in stream order: which model gave it
-    for msg in topics["/uda/labels/prediction"]:
-        rgb = by_stamp[codec.stamp_ns(msg)].rgb
-        got, a, b = codec.decode_mono8(msg, "prediction"), old.predict(rgb), new.predict(rgb)
-        if np.array_equal(a, b):
-            continue  # both models agree: no evidence either way
-        source_of.append((codec.stamp_ns(msg), "old" if np.array_equal(got, a) else "new" if np.array_equal(got, b)
-                          else "other"))
-    swapped = [s for s, who in source_of if who == "new"]
-    assert swapped, source_of
-    assert swapped[0] < frames[n_adapt - 1].stamp_ns, "the round-0 model should label adapt frames still being mapped"
-    first = source_of.index((swapped[0], "new"))
-    assert all(who == "old" for _, who in source_of[:first]), source_of  # the source model until the swap
+    adapted = [stamp for msg in topics["/uda/labels/prediction"] if not np.array_equal(
+        codec.decode_mono8(msg, "prediction"), source.predict(by_stamp[stamp := codec.stamp_ns(msg)].rgb))]
+    assert adapted, "no prediction came from an adapted model"
+    assert adapted[0] < frames[n_adapt - 1].stamp_ns, "the round-0 model should label adapt frames still being mapped"
 
 
 @pytest.mark.ros

@@ -22,11 +22,26 @@ from typing import Any
 import numpy as np
 
 from uda_ros.constants import NUM_CLASSES
+from uda_ros.errors import InputError
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.round import RoundData, RoundOutcome, run_round
+
+
+#: When the trainer publishes a round's model of the deployed strategy to the segmentation node (its
+#: `deploy` parameter). every_round: later Y*, and so the map's votes and every later pseudo-label, come
+#: from an adapted model, a self-training loop; final: after the final round only, so the map is fed by the
+#: source model all along and the robot runs the adapted model once the walk is mapped; never.
+DEPLOY_MODES = ("every_round", "final", "never")
+
+
+def publishes(deploy: str, final: bool) -> bool:
+    """Whether a round (the final one or not) hands its model to the segmentation node under `deploy`."""
+    if deploy not in DEPLOY_MODES:
+        raise InputError(f"deploy must be one of {', '.join(DEPLOY_MODES)}, got {deploy!r}")
+    return deploy == "every_round" or (deploy == "final" and final)
 
 
 class RoundRecord:
@@ -47,6 +62,9 @@ class RoundRecord:
 
     def announce(self, rnd: Round) -> None:
         write_json(self.dir(rnd.index) / "round.json", json.loads(rnd.to_json()))
+
+    def announced(self, index: int) -> Round:
+        return Round.from_json((self.dir(index) / "round.json").read_text())
 
     def unfinished(self) -> Round | None:
         """The newest announced round that is not over (to carry on with after a restart)."""
@@ -183,7 +201,6 @@ def bag_test_frames(bag: Path, group_of_room: Callable[[int | None], str | None]
                     ) -> tuple[Iterator[tuple[np.ndarray, np.ndarray, str | None]], int]:
     """(rgb, ground truth, group of its room) of a test bag's frames read from disk, and how many there are:
     the per-round evaluation of an experiment, whose second walk the player reaches only after the first."""
-    from uda_ros.errors import InputError
     from uda_ros.io.bag_reader import BagReader
     from uda_ros.io.sim_rooms import room_of_frames
 

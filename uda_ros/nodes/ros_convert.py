@@ -26,6 +26,7 @@ import numpy as np
 import rclpy
 from rclpy.client import Client
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -385,7 +386,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     The signals only ask the loop to stop between callbacks (a map update or a file write is never cut
     in half), and the context stays valid until the node's close() (stop workers, write final
     files) has run, so close() can still log and publish.
-    Bad parameters (InputError) end the process with one line and exit status 2, like the CLI.
+    Bad parameters (InputError, or a value of the wrong type) end the process with one line and exit status 2, like the CLI.
     A callback that raises (one not wrapped in guarded(), e.g. a timer) is logged, throttled, and the
     node goes on. A worker thread that dies of an exception takes the node down: it is logged with its
     traceback and the process exits with status 1 within a fraction of a second, so that
@@ -429,7 +430,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
                 executor.spin_once(timeout_sec=0.1 if drain_until is None else 0.02)
             except Exception as exc:  # noqa: BLE001 - an unguarded callback (timer, service) must not end the node
                 warn.error("callback", exc, what="callback skipped")
-    except InputError as exc:
+    except (InputError, InvalidParameterTypeException) as exc:  # e.g. -p deploy:=false where a mode name is due
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     finally:

@@ -8,9 +8,9 @@ A round (announced on /uda/round, or unfinished on disk after a restart) is coll
 keyframe is complete or no label has arrived for label_timeout_s, then trainer_round.train_round runs
 it with the round runner of `uda-ros adapt` (strategies fine-tuned side by side); the deployed
 strategy's checkpoint is published, latched, as its path on /uda/model/update and as its bytes in
-chunks with its SHA-256 on /uda/model/update/chunks (for a segmentation node on another host); with
-deploy false it is not, and the robot segments (and so maps) with the source model all along, the
-comparison that shows what the self-training loop of deployed models does. The
+chunks with its SHA-256 on /uda/model/update/chunks (for a segmentation node on another host): after
+the final round only (deploy final, the default: the map is fed by the source model's Y* all along),
+after every round (every_round: the self-training loop of deployed models) or never. The
 final round writes RUN_DIR/report.json + report.md like `uda-ros adapt` (RUN_DIR/failed.json when it
 fails), with report.json "rounds" when there were several (each round's models scored on the rooms
 seen, the rooms not yet entered and source_test_bags); the other nodes' settings and busy seconds in it come from their /uda/status. Progress is
@@ -35,7 +35,7 @@ from uda_ros.graph import (TOPIC_KEYFRAME, TOPIC_MODEL_CHUNKS, TOPIC_MULTIVIEW_H
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
 from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo
-from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, train_round
+from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, train_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes import ros_convert as rc
@@ -88,9 +88,10 @@ class TrainerNode(Node):
                                               "forgetting (0: none; picked evenly from source_replay_bags)")
         replay_bags = p("source_replay_bags", [], "bags of labelled source-domain frames (e.g. rooms the source "
                                                  "model was trained on) to rehearse with")
-        self.deploy = p("deploy", True, "publish the deployed strategy's model to the segmentation node after each "
-                                        "round (false: the robot keeps the source model, so Y* never comes from an "
-                                        "adapted one)")
+        self.deploy = p("deploy", "final", "when the deployed strategy's model goes to the segmentation node: final "
+                                           "(after the final round: the map takes Y* of the source model all along), "
+                                           "every_round (later Y* come from adapted models: a self-training loop) "
+                                           "or never")
         threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
@@ -102,8 +103,9 @@ class TrainerNode(Node):
 
         rc.set_torch_threads(threads)
         self.model_path, self.source_model, meta = load_source_model(model, self.cfg.device)
-        # deploy false: the segmentation node is to run the source model all along; hashed once, not every round.
-        self._source_sha256 = None if self.deploy else file_sha256(self.model_path)
+        publishes(self.deploy, final=True)  # a bad value fails here, before anything runs
+        # The model the segmentation node runs until a round's is published; hashed once, not every round.
+        self._source_sha256 = None if self.deploy == "every_round" else file_sha256(self.model_path)
         self.test_bag = Path(test_bag) if test_bag else None
         if self.test_bag is not None and not self.test_bag.exists():
             raise InputError(f"test_bag {test_bag}: no such bag")
@@ -231,10 +233,10 @@ class TrainerNode(Node):
         self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
         self._write_progress()
 
-    def _deploy(self, checkpoint: Path) -> str:
-        """The checkpoint's bytes, then its path, to the segmentation nodes; returns its SHA-256. With deploy
-        false nothing is published: they go on with the source model, whose SHA-256 it returns."""
-        if not self.deploy:
+    def _deploy(self, checkpoint: Path, final: bool) -> str:
+        """The checkpoint's bytes, then its path, to the segmentation nodes; returns its SHA-256. When deploy
+        does not publish this round's, nothing is: they go on with the source model, whose SHA-256 it returns."""
+        if not publishes(self.deploy, final):
             self._deployed = self._source_sha256
             return self._deployed
         t0 = time.perf_counter()
@@ -249,8 +251,8 @@ class TrainerNode(Node):
         """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
         if (info := self.record.last_done()) is not None:
             try:
-                sha256 = self._deploy(Path(info["deployed"]))
-            except OSError as exc:
+                sha256 = self._deploy(Path(info["deployed"]), self.record.announced(info["round"]).final)
+            except (OSError, ValueError) as exc:
                 self.get_logger().warning(f"round {info['round']}'s model not published again: {exc}")
                 return
             self._status_pub.publish(rc.string(json.dumps({"round": info["round"], "state": "done", "sha256": sha256})))
@@ -333,9 +335,9 @@ class TrainerNode(Node):
         summary = {k: outcome.report[k] for k in ("pseudo_labels", "adapted") if k in outcome.report}
         summary["rounds"] = {k: v for k, v in result.entry["miou"].items() if v}
         self._round_summary = {"summary": summary, "train_s": outcome.report.get("timing_s", {}).get("train")}
-        sha256 = self._deploy(deployed)
+        sha256 = self._deploy(deployed, rnd.final)
         self._status(rnd, "done", checkpoint=str(deployed), report=str(result.report_path), sha256=sha256)
-        where = "published" if self.deploy else "kept here (deploy false)"
+        where = "published" if publishes(self.deploy, rnd.final) else f"kept here (deploy {self.deploy})"
         self.get_logger().info(f"round {rnd.index} done: {deployed} {where}; {json.dumps(summary)}")
 
     def _start_training(self, strategies, images: int):

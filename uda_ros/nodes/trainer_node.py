@@ -101,9 +101,9 @@ class TrainerNode(Node):
         from uda_ros.graph.transfer import file_sha256
         from uda_ros.models.checkpoint import load_source_model
 
+        publishes(self.deploy, final=True)  # a bad value fails here, before anything loads
         rc.set_torch_threads(threads)
         self.model_path, self.source_model, meta = load_source_model(model, self.cfg.device)
-        publishes(self.deploy, final=True)  # a bad value fails here, before anything runs
         # The model the segmentation node runs until a round's is published; hashed once, not every round.
         self._source_sha256 = None if self.deploy == "every_round" else file_sha256(self.model_path)
         self.test_bag = Path(test_bag) if test_bag else None

@@ -89,7 +89,7 @@ refine_node:
 trainer_node:
   ros__parameters:
     model: ""                      # source checkpoint; "" = the committed default model
-    strategy: ir_gi                # deployed to the segmentation node after each round
+    strategy: ir_gi                # the strategy whose model `deploy` hands to the segmentation node
     deploy: final                  # model to the segmentation node after the final round (every_round: after each; never)
     strategies: [pt, mc, ir_g, ir_i, ir_gi]   # trained and evaluated in every round (report.json)
     epochs: 10

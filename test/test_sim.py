@@ -309,7 +309,7 @@ def test_cli_writes_readable_deterministic_bags(tmp_path):
 
 
 @pytest.mark.skipif(not HAVE_BAG_READER, reason="uda_ros.io.bag_reader is not available yet")
-def test_cli_frame_period_spreads_the_frames_along_the_same_walk(tmp_path):
+def test_cli_frame_period_spreads_the_frames_over_more_of_the_walk(tmp_path):
     from uda_ros.cli.main import main
     from uda_ros.io.bag_reader import BagReader
 

@@ -386,7 +386,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     The signals only ask the loop to stop between callbacks (a map update or a file write is never cut
     in half), and the context stays valid until the node's close() (stop workers, write final
     files) has run, so close() can still log and publish.
-    Bad parameters (InputError, or a value of the wrong type) end the process with one line and exit status 2, like the CLI.
+    Bad parameters (InputError, or a value of the wrong type) end the process with one line and exit status 2,
+    like the CLI.
     A callback that raises (one not wrapped in guarded(), e.g. a timer) is logged, throttled, and the
     node goes on. A worker thread that dies of an exception takes the node down: it is logged with its
     traceback and the process exits with status 1 within a fraction of a second, so that

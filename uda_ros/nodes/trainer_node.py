@@ -233,10 +233,11 @@ class TrainerNode(Node):
         self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
         self._write_progress()
 
-    def _deploy(self, checkpoint: Path, final: bool) -> str:
-        """The checkpoint's bytes, then its path, to the segmentation nodes; returns its SHA-256. When deploy
-        does not publish this round's, nothing is: they go on with the source model, whose SHA-256 it returns."""
-        if not publishes(self.deploy, final):
+    def _deploy(self, checkpoint: Path, publish: bool) -> str:
+        """The checkpoint's bytes, then its path, to the segmentation nodes; returns its SHA-256. Without
+        publish (deploy does not hand this round's over) nothing is: they go on with the source model, whose
+        SHA-256 it returns."""
+        if not publish:
             self._deployed = self._source_sha256
             return self._deployed
         t0 = time.perf_counter()
@@ -251,7 +252,8 @@ class TrainerNode(Node):
         """After a restart: the newest finished round's model again, for segmentation nodes that restart too."""
         if (info := self.record.last_done()) is not None:
             try:
-                sha256 = self._deploy(Path(info["deployed"]), self.record.announced(info["round"]).final)
+                final = self.record.announced(info["round"]).final
+                sha256 = self._deploy(Path(info["deployed"]), publishes(self.deploy, final))
             except (OSError, ValueError) as exc:
                 self.get_logger().warning(f"round {info['round']}'s model not published again: {exc}")
                 return
@@ -335,9 +337,10 @@ class TrainerNode(Node):
         summary = {k: outcome.report[k] for k in ("pseudo_labels", "adapted") if k in outcome.report}
         summary["rounds"] = {k: v for k, v in result.entry["miou"].items() if v}
         self._round_summary = {"summary": summary, "train_s": outcome.report.get("timing_s", {}).get("train")}
-        sha256 = self._deploy(deployed, rnd.final)
+        publish = publishes(self.deploy, rnd.final)
+        sha256 = self._deploy(deployed, publish)
         self._status(rnd, "done", checkpoint=str(deployed), report=str(result.report_path), sha256=sha256)
-        where = "published" if publishes(self.deploy, rnd.final) else f"kept here (deploy {self.deploy})"
+        where = "published" if publish else f"kept here (deploy {self.deploy})"
         self.get_logger().info(f"round {rnd.index} done: {deployed} {where}; {json.dumps(summary)}")
 
     def _start_training(self, strategies, images: int):

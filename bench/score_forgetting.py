@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from uda_ros.errors import InputError  # noqa: E402
-from uda_ros.eval.metrics import ConfusionMatrix  # noqa: E402
 from uda_ros.io.sim_rooms import room_of_frames  # noqa: E402
 from uda_ros.models.checkpoint import load_checkpoint, load_source_model  # noqa: E402
 from uda_ros.models.predictor import Predictor  # noqa: E402
+from uda_ros.pipeline.stages import evaluate_models  # noqa: E402
 from uda_ros.train.datasets import bag_frames  # noqa: E402
 
 
@@ -47,18 +49,13 @@ def last_round_models(run: Path) -> tuple[int, dict[str, Predictor]]:
     return record["round"], models
 
 
-def score(models: dict[str, Predictor], bag: Path) -> tuple[dict[int, dict[str, ConfusionMatrix]], dict[int, int]]:
-    """(room -> strategy -> confusion, room -> frames) over the bag's frames with ground truth."""
-    out: dict[int, dict[str, ConfusionMatrix]] = {}
-    frames: dict[int, int] = {}
-    for frame, room in zip(bag_frames(bag), room_of_frames(bag), strict=True):
-        if frame.semantic_gt is None:
-            continue
-        per = out.setdefault(room, {name: ConfusionMatrix() for name in models})
-        frames[room] = frames.get(room, 0) + 1
-        for name, predictor in models.items():
-            per[name].update(predictor.predict(frame.rgb), frame.semantic_gt)
-    return out, frames
+def labelled(bags: list[Path], frames: Counter) -> Iterator[tuple[np.ndarray, np.ndarray, tuple[str, int]]]:
+    """(rgb, ground truth, (bag name, room)) of the bags' frames with ground truth, counted into `frames`."""
+    for bag in bags:
+        for frame, room in zip(bag_frames(bag), room_of_frames(bag), strict=True):
+            if frame.semantic_gt is not None:
+                frames[bag.name, room] += 1
+                yield frame.rgb, frame.semantic_gt, (bag.name, room)
 
 
 def main() -> int:
@@ -73,24 +70,13 @@ def main() -> int:
             print(f"\n## {run} (round {index})\n")
             print("| bag | room | frames | pt | " + " | ".join(f"{s} | {s} - pt" for s in strategies) + " |")
             print("|---|---|---:|---:|" + "---:|---:|" * len(strategies))
-            rows = []  # (bag, room, frames, strategy -> confusion)
-            for bag in args.source_bag:
-                per_room, frames = score(models, bag)
-                rows += [(bag.name, str(room), frames[room], per_room[room]) for room in sorted(per_room)]
-            total = {n: ConfusionMatrix() for n in models}
-            for *_, cms in rows:
-                for n, cm in cms.items():
-                    total[n].merge(cm)
-            drops: dict[str, list[float]] = {s: [] for s in strategies}
-            for bag, room, n, cms in [*rows, ("all", "", sum(r[2] for r in rows), total)]:
-                pt = cms["pt"].miou()
-                cells = []
-                for s in strategies:
-                    v = cms[s].miou()
-                    cells.append(f"{v:.1f} | {v - pt:+.1f}")
-                    if bag != "all":
-                        drops[s].append(v - pt)
-                print(f"| {bag} | {room} | {n} | {pt:.1f} | " + " | ".join(cells) + " |")
+            frames: Counter = Counter()
+            scored = evaluate_models(models, labelled(args.source_bag, frames), figure_rows=0)
+            rows = [(bag, str(room), frames[bag, room], miou) for (bag, room), miou in scored.groups.items()]
+            drops = {s: [miou[s] - miou["pt"] for *_, miou in rows] for s in strategies}
+            for bag, room, n, miou in [*rows, ("all", "", scored.frames, scored.miou)]:
+                cells = [f"{miou[s]:.1f} | {miou[s] - miou['pt']:+.1f}" for s in strategies]
+                print(f"| {bag} | {room} | {n} | {miou['pt']:.1f} | " + " | ".join(cells) + " |")
             if len(rows) > 1:
                 spread = ", ".join(f"{s} {np.std(d, ddof=1):.1f}" for s, d in drops.items())
                 print(f"\nstd of the per-room drops over these {len(rows)} rooms: {spread}")

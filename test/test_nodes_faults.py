@@ -224,9 +224,14 @@ def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_w
 
     from graph_helpers import recorded
     from uda_ros.graph.frame_store import FrameStore
+    from uda_ros.graph.rounds import RoundScheduler
     from uda_ros.io.bag_reader import BagReader
 
     run, rec = tmp_path / "run", tmp_path / "recorded"
+
+    def kept_keyframes() -> list[int]:  # the render node's keyframes, from its saved scheduler state
+        return RoundScheduler(state=json.loads((run / "render" / "state.json").read_text())["scheduler"]).keyframes
+
     g = Graph(tmp_path)
     nodes = ["segmentation_node", "mapping_node", "render_node", "refine_node", "trainer_node", "bag_recorder_node"]
     params = {
@@ -259,7 +264,7 @@ def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_w
         wait_for(lambda: sent() >= 5, 180, "the player to send 5 frames")
         restart("segmentation_node")  # acknowledges frames: the player resends what it missed
         wait_for(lambda: sent() >= 20, 180, "the player to send 20 frames")
-        before = json.loads((run / "render" / "state.json").read_text())["scheduler"]["keyframes"]
+        before = kept_keyframes()
         stored = set(FrameStore(run / "refine" / "keyframes").stamps("rgb", "depth", "camera"))
         restart("render_node", "refine_node")
         g.wait_log("render_node", "resumed:", timeout=60)
@@ -279,7 +284,7 @@ def test_killed_segmentation_render_refine_and_player_restart_and_lose_nothing_w
     # Every frame got a prediction although the segmentation node was down for a while.
     assert {codec.stamp_ns(m) for m in topics["/uda/labels/prediction"]} == {f.stamp_ns for f in frames}
     # Keyframes selected, and colour stored, before render and refine were killed are still in the round.
-    final = json.loads((run / "render" / "state.json").read_text())["scheduler"]["keyframes"]
+    final = kept_keyframes()
     assert len(before) >= 10 and final[:len(before)] == before
     refined = {codec.stamp_ns(m) for m in topics["/uda/labels/refined/grid"]}
     assert stored and stored <= refined

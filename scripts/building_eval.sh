@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Building-scale continual adaptation on a held-out building (issue 16): one walk through K rooms with a
+# Building-scale continual adaptation on a building: one walk through K rooms with a
 # round every N keyframes, against the same walk adapted offline at the end, and the per-round curves.
 #
 #   scripts/building_eval.sh [--seed 200] [--rooms 4] [--frames 400] [--rounds-every 80] [--replay 100]

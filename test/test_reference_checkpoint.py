@@ -1,4 +1,4 @@
-"""The paper's DeepLabV3-ResNet101 checkpoint (issue 18): loaded as published, fine-tuned in its own class
+"""The paper's DeepLabV3-ResNet101 checkpoint: loaded as published, fine-tuned in its own class
 layout, written back in its format and reloaded the way the paper's code loads it.
 
 The reference format, from the paper's code (aislabunimi/domain.adaptation.3D, Finetune/): a PyTorch

@@ -1,0 +1,61 @@
+"""README.md's result blocks are what scripts/readme_table.py writes from the reports under docs/results/."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+
+@pytest.fixture(scope="module")
+def readme_table():
+    spec = importlib.util.spec_from_file_location("readme_table", ROOT / "scripts" / "readme_table.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["readme_table"] = module  # dataclasses look their module up while the script runs
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def generated(readme_table) -> dict[str, str]:
+    return readme_table.blocks()
+
+
+def test_every_result_block_of_the_readme_is_the_one_the_reports_give(readme_table, generated):
+    text = README.read_text()
+    assert readme_table.render(text, generated) == text, "run: .venv/bin/python scripts/readme_table.py"
+
+
+def test_a_hand_edited_figure_fails_the_check(readme_table, generated, tmp_path):
+    text = README.read_text()
+    body = generated["rooms"]
+    figure = re.search(r"\| room 102 \| (\d+\.\d) ", body).group(1)
+    edited = text.replace(f"| room 102 | {figure} ", f"| room 102 | {float(figure) + 0.1:.1f} ", 1)
+    assert edited != text
+    copy = tmp_path / "README.md"
+    copy.write_text(edited)
+    assert readme_table.main(["--readme", str(copy), "--check"]) == 1
+    assert readme_table.main(["--readme", str(copy)]) == 0
+    assert copy.read_text() == text
+
+
+def test_each_block_names_its_commit_and_the_vote_weight_of_its_maps(generated):
+    for name, body in generated.items():
+        assert re.search(r"made at commit [0-9a-f]{7}", body), name
+        assert "MapConfig.vote_weight" in body, name
+
+
+def test_reports_of_different_configurations_are_refused(readme_table, tmp_path):
+    for room, epochs in (("target_seed1", 10), ("target_seed2", 2)):
+        run = tmp_path / room
+        run.mkdir()
+        (run / "report.json").write_text(
+            '{"config": {"seed": 0, "epochs": %d}, "provenance": {"commit": "0123456789"}}' % epochs)
+    with pytest.raises(SystemExit, match="different configurations.*epochs"):
+        readme_table.load_table(tmp_path)

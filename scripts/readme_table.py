@@ -27,6 +27,7 @@ if str(ROOT) not in sys.path:
 
 from uda_ros.mapping.config import MapConfig  # noqa: E402
 
+#: The tables the README shows; when new tables are committed, point these at them and rerun the script.
 TABLES = ROOT / "docs" / "results" / "tables"
 SAME, CROSS = TABLES / "same_5cm", TABLES / "cross_5cm"
 ADAPTED = ("pt", "mc", "ir_g", "ir_i", "ir_gi")
@@ -152,7 +153,8 @@ def adapted_block(table: Table, title: str, paper: str = "") -> str:
     for i in range(len(ADAPTED)):
         m, se = _mean_se(values[:, i])
         cells.append(f"**{m:.2f}** ± {se:.2f}" if i == best else f"{m:.2f} ± {se:.2f}")
-    lines.append(f"| **mean ± s.e. over {n} rooms** | " + " | ".join(cells) + " |")
+    per_room = f", each the mean of its {len(table.seeds)} seeds" if len(table.seeds) > 1 else ""
+    lines.append(f"| **mean ± s.e. over {n} rooms{per_room}** | " + " | ".join(cells) + " |")
     lines.append("")
     mc = values[:, 1]
     against = []

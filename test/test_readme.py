@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import re
 import sys
 from pathlib import Path
@@ -59,3 +60,27 @@ def test_reports_of_different_configurations_are_refused(readme_table, tmp_path)
             '{"config": {"seed": 0, "epochs": %d}, "provenance": {"commit": "0123456789"}}' % epochs)
     with pytest.raises(SystemExit, match="different configurations.*epochs"):
         readme_table.load_table(tmp_path)
+
+
+def _report(seed: int, adapted: dict[str, float]) -> str:
+    config = {"seed": seed, "segmenter": "geometric", "voxel_size": 0.05, "mc_fill": "nearest", "epochs": 10,
+              "lr": 1e-5, "batch_size": 4, "freeze_batchnorm": True}
+    provenance = {"commit": "89abcdef0123", "dirty": False, "config": {"map": {"vote_weight": "rays"}}}
+    return json.dumps({"config": config, "provenance": provenance, "adapted": adapted,
+                       "frames": {"adapt": 240, "test": 60, "scored": 240}})
+
+
+def test_runs_of_several_training_seeds_make_one_row_a_room_and_the_heading_names_them(readme_table, tmp_path):
+    strategies = readme_table.ADAPTED
+    for room, base in (("target_seed300", 40.0), ("target_seed301", 50.0)):
+        for seed in (0, 1, 2):
+            run = tmp_path / f"train_seed{seed}" / room
+            run.mkdir(parents=True)
+            figures = {s: base + i + seed for i, s in enumerate(strategies)}  # seeds 0..2: +0, +1, +2
+            (run / "report.json").write_text(_report(seed, figures))
+    table = readme_table.load_table(tmp_path)
+    assert table.seeds == (0, 1, 2) and list(table.rooms) == ["target_seed300", "target_seed301"]
+    body = readme_table.adapted_block(table, "t")
+    assert "| room 300 | 41.0 | 42.0 | 43.0 | 44.0 | 45.0 |" in body
+    assert "training seeds 0, 1, 2" in body and "each the mean of its 3 seeds" in body
+    assert "made at commit 89abcde" in body and "(`MapConfig.vote_weight`, today's default)" in body

@@ -84,3 +84,19 @@ def test_runs_of_several_training_seeds_make_one_row_a_room_and_the_heading_name
     assert "| room 300 | 41.0 | 42.0 | 43.0 | 44.0 | 45.0 |" in body
     assert "training seeds 0, 1, 2" in body and "each the mean of its 3 seeds" in body
     assert "made at commit 89abcde" in body and "(`MapConfig.vote_weight`, today's default)" in body
+
+
+def _prose_figures(text: str) -> list[str]:
+    """Decimals and percentages outside the generated blocks, code and link targets (versions are no figures)."""
+    text = re.sub(r"<!-- (\w+):start -->.*?<!-- \1:end -->", "", text, flags=re.S)
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    text = re.sub(r"`[^`\n]*`", "", text)
+    text = re.sub(r"\]\([^)]*\)", "]", text)
+    return re.findall(r"(?<![\w.-])(?<!Python )\d+\.\d+\b|\d+(?:\.\d+)?\s?%", text)
+
+
+def test_no_figure_outside_the_generated_blocks():
+    """A figure in the README's prose would be typed by hand: results belong in the generated blocks."""
+    assert not _prose_figures(README.read_text())
+    planted = "Python 3.11, Apache-2.0, `--voxel-size 0.05`\n<!-- a:start -->\n41.76\n<!-- a:end -->\nIR_GI 30.8, +4 %"
+    assert _prose_figures(planted) == ["30.8", "4 %"]

@@ -25,21 +25,32 @@ def _links(text: str) -> list[str]:
     return LINK.findall(text)
 
 
+def _anchors(md: Path) -> set[str]:
+    """GitHub's heading anchors: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"```.*?```", "", md.read_text(), flags=re.S)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+            for h in re.findall(r"^#{1,6}\s+(.*)$", text, flags=re.M)}
+
+
 def test_every_relative_link_in_the_readme_and_docs_resolves():
     broken = []
     for md in _markdown_files():
         for target in _links(md.read_text()):
-            if re.match(r"[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+            if re.match(r"[a-z][a-z0-9+.-]*:", target):
                 continue
-            path = target.split("#", 1)[0]
-            if not (md.parent / path).exists():
+            path, _, anchor = target.partition("#")
+            file = md.parent / path if path else md
+            if not file.exists() or (anchor and file.suffix == ".md" and anchor not in _anchors(file)):
                 broken.append(f"{md.relative_to(ROOT)}: {target}")
     assert not broken, "\n".join(broken)
 
 
-def test_the_link_check_sees_a_broken_link(tmp_path):
+def test_the_link_check_reads_links_and_anchors(tmp_path):
     assert _links("see [a](docs/nowhere.md#x), `[b](c)` and [web](https://x.org)") == ["docs/nowhere.md#x",
                                                                                        "https://x.org"]
+    md = tmp_path / "a.md"
+    md.write_text("# Vote weight (`vote_weight`, default `rays`)\n```\n# not a heading\n```\n")
+    assert _anchors(md) == {"vote-weight-vote_weight-default-rays"}
 
 
 @pytest.mark.skipif(not SHARED_CONTRACT.is_file(), reason=f"no shared contract at {SHARED_CONTRACT}")

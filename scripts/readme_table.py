@@ -108,10 +108,13 @@ def _room_names(table: Table) -> str:
 def provenance_line(table: Table, training: bool = True) -> str:
     """Rooms, seeds, commit and configuration of a table, for its block's heading (training=False: the map's only)."""
     c = table.config
-    vote = c.get("vote_weight", "not recorded")
-    today = MapConfig().vote_weight
-    vote_note = (f"map votes **by {vote}** (`MapConfig.vote_weight: {vote}`; today's default is `{today}`)"
-                 if vote != today else f"map votes by {vote} (`MapConfig.vote_weight`, today's default)")
+    vote, today = c.get("vote_weight"), MapConfig().vote_weight
+    if vote is None:
+        vote_note = f"the map's `MapConfig.vote_weight` is not recorded (today's default is `{today}`)"
+    elif vote != today:
+        vote_note = f"map votes **by {vote}** (`MapConfig.vote_weight: {vote}`; today's default is `{today}`)"
+    else:
+        vote_note = f"map votes by {vote} (`MapConfig.vote_weight`, today's default)"
     parts = [f"{c['segmenter']} segmenter", f"{c['voxel_size'] * 100:g} cm voxels", f"Y^MC fill {c['mc_fill']}"]
     head = f"{_room_names(table)}"
     if training:
@@ -125,12 +128,13 @@ def provenance_line(table: Table, training: bool = True) -> str:
 
 
 def _frames(table: Table, kind: str) -> str:
-    counts = sorted({r["frames"][kind] for runs in table.rooms.values() for r in runs})
-    return "–".join(map(str, counts[::len(counts) - 1] if len(counts) > 1 else counts))
+    counts = {r["frames"][kind] for runs in table.rooms.values() for r in runs}
+    return f"{min(counts)}–{max(counts)}" if len(counts) > 1 else str(counts.pop())
 
 
 def _mean_se(x: np.ndarray) -> tuple[float, float]:
-    return float(x.mean()), float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+    se = float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
+    return float(x.mean()), se
 
 
 def _best(values: np.ndarray) -> int | None:

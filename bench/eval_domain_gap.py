@@ -9,7 +9,7 @@ import argparse
 
 from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
 from uda_ros.models.predictor import Predictor
-from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, TARGET_EVAL_SEEDS
+from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, TARGET_GAP_SEEDS
 from uda_ros.train.datasets import sim_frames
 from uda_ros.train.pretrain import evaluate
 
@@ -22,7 +22,7 @@ def main() -> None:
     model, _ = load_checkpoint(args.model)
     predictor = Predictor(model)
     print(f"model {args.model} (network input {predictor.input_size})")
-    for domain, seeds in (("source", SOURCE_EVAL_SEEDS), ("target", TARGET_EVAL_SEEDS)):
+    for domain, seeds in (("source", SOURCE_EVAL_SEEDS), ("target", TARGET_GAP_SEEDS)):
         cm = evaluate(predictor, sim_frames(seeds, args.frames, domain=domain, period_s=1.0))
         print(f"{domain} rooms {seeds[0]}-{seeds[-1]}: mIoU {cm.miou():.2f} %")
 

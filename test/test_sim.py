@@ -139,6 +139,22 @@ def test_room_type_follows_seed():
     assert set(seeds.SOURCE_EVAL_SEEDS).isdisjoint(seeds.SOURCE_TRAIN_SEEDS)
 
 
+def test_evaluation_sets_are_fresh_and_nothing_scores_on_them_by_default():
+    from uda_ros.train.config import PretrainConfig
+
+    evaluation = set(seeds.TARGET_EVAL_SEEDS) | set(seeds.BUILDING_EVAL_SEEDS)
+    assert len(seeds.TARGET_EVAL_SEEDS) == 10 and len(seeds.BUILDING_EVAL_SEEDS) == 3
+    assert max(evaluation) < 1000
+    # The rooms and buildings of the earlier tables are development sets now, each seed once.
+    assert set(range(100, 125)) == set(seeds.TARGET_DEV_SEEDS) and len(seeds.TARGET_DEV_SEEDS) == 25
+    assert set(range(200, 205)) | set(range(210, 220)) == set(seeds.BUILDING_DEV_SEEDS)
+    used = set().union(seeds.SOURCE_TRAIN_SEEDS, seeds.SOURCE_EVAL_SEEDS, seeds.TARGET_DEV_SEEDS,
+                       seeds.BUILDING_DEV_SEEDS, *(seeds.building_room_seeds(b, 20) for b in seeds.BUILDING_DEV_SEEDS))
+    assert evaluation.isdisjoint(used)
+    assert set(seeds.TARGET_GAP_SEEDS) <= set(seeds.TARGET_DEV_SEEDS)
+    assert set(PretrainConfig().eval_target_seeds) <= set(seeds.TARGET_DEV_SEEDS)
+
+
 def test_window_panes_return_no_depth_but_their_frames_do():
     cfg = SimConfig(domain="target", seed=101, **SMALL)  # a living room: 1-3 windows
     _, views = _spread_views(cfg, every=10)

@@ -61,10 +61,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "it is a run directory of this project, and refused otherwise")
     p.add_argument("--force", action="store_true",
                    help="replace what is at --out even when this project did not write it")
+    p.add_argument("--keep-current", action="store_true",
+                   help="keep a run at --out whose report records the same code, configuration and inputs (its "
+                        "commit and command line may differ) instead of running again")
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.pipeline.adapt import AdaptRun, run_adapt
+    from uda_ros.pipeline.adapt import AdaptRun, is_current, run_adapt
 
     if args.segmenter == "sam" and args.sam_checkpoint is None:
         raise InputError("--segmenter sam needs --sam-checkpoint FILE (no weights are downloaded)")
@@ -82,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
         bag=args.bag, out=args.out, config=config, test_bag=args.test_bag, labels_topic=args.labels_topic,
         model=args.model, input_norm=args.input_norm, save_models=args.save_models or args.save_format is not None,
         save_format=args.save_format or "uda_ros", force=args.force)
+    if args.keep_current and is_current(adapt_run):
+        print(f"kept {args.out}: its report records this code, configuration and inputs")
+        return 0
     report = run_adapt(adapt_run)
     summary = {k: report[k] for k in ("pseudo_labels", "adapted") if k in report}
     print(json.dumps(summary, indent=2))

@@ -26,6 +26,7 @@ from uda_ros.errors import InputError
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
+from uda_ros.mapping.config import MapConfig
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.round import RoundData, RoundOutcome, run_round
 
@@ -291,11 +292,17 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
     pairs, n_test = (bag_test_frames(test_bag, group) if test_bag is not None
                      else test_pairs(test, log, lambda s: group(sequence.room_of(s))))
     model_name = getattr(source_model, "model_name", None)
+    run_config = {**config, "round": rnd.index, "final": rnd.final, "voxel_size": rnd.voxel_size,
+                  "map_snapshot": rnd.map_snapshot, "continual": rnd.continual, "source_replay": len(rehearsal)}
+    # The provenance records the inputs with their fingerprints, the graph's own settings (deploy mode, the
+    # other nodes' reported ones, the round) beside the configs; the map's is the mapping node's at this voxel size.
+    inputs = {"bag": config.get("bag"), "test_bag": test_bag, "model": config.get("model")}
     outcome = run_round(
         data, pairs, n_test, source_model, cfg, strategies=strategies,
         frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated},
-        config={**cfg.to_dict(), **config, "round": rnd.index, "final": rnd.final, "voxel_size": rnd.voxel_size,
-                "map_snapshot": rnd.map_snapshot, "continual": rnd.continual, "source_replay": len(rehearsal)},
+        config={**cfg.to_dict(), **run_config},
+        settings={"command": "graph", **{k: v for k, v in run_config.items() if k not in inputs}}, inputs=inputs,
+        map_config=MapConfig(voxel_size=rnd.voxel_size),
         stage_timing=stage_timing, started=t_round, checkpoint_dir=record.dir(rnd.index),
         checkpoint_meta={"round": rnd.index, "keyframes": len(stamps)},
         log=lambda text: log(f"round {rnd.index}: {text}"), on_batch=on_batch, progress=False,

@@ -25,7 +25,7 @@ from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.split import adapt_count
 from uda_ros.io.topics import BagTopics
 from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig, label_sets_needed
-from uda_ros.pipeline.round import RoundData, run_round
+from uda_ros.pipeline.round import RoundData, round_provenance, run_round
 from uda_ros.pipeline.stages import make_refiners
 
 
@@ -74,7 +74,6 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
     """Runs every requested strategy and writes report.json, report.md and figures into run.out."""
     import torch
 
-    from uda_ros.mapping.config import MapConfig
     from uda_ros.mapping.label_renderer import LabelRenderer
     from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF, valid_pose
     from uda_ros.models.checkpoint import check_reference_format, default_checkpoint_path, load_checkpoint
@@ -111,7 +110,7 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
         raise InputError(f"{run.bag}: --labels-topic {run.labels_topic} has {n} messages for {len(adapt_idx)} adapt "
                          "frames; it must label every frame")
     # A voxel size at which one frame cannot fit in the map's memory budget is refused before the work.
-    tsdf = SemanticTSDF(MapConfig(voxel_size=cfg.voxel_size))
+    tsdf = SemanticTSDF(map_config(cfg))
     first = next((f for f in itertools.islice(iter(reader), adapt_idx.start, adapt_idx.stop) if f.pose is not None), None)
     try:
         if first is not None:
@@ -183,7 +182,8 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
     outcome = run_round(data, ((f.rgb, f.semantic_gt) for f in _take(test_reader, test_idx, "evaluate")),
                         len(test_idx), source_model, cfg, frames={"adapt": len(adapt_idx), "integrated": integrated},
                         config=_config_dict(run, model_path, model_meta, source_model), stage_timing=clock.seconds,
-                        started=t_total)
+                        started=t_total, settings=_settings(run), inputs=_inputs(run, model_path),
+                        map_config=tsdf.cfg)
     # The run directory is written beside `out` and then replaces it whole: no file of an older run stays.
     with atomic_path(run.out, owned=outputs.owned_by(outputs.RUN, run.force)) as run_dir:
         run_dir.mkdir()
@@ -192,6 +192,48 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
         if run.save_models:
             _save_models(run, outcome.models, model_path, run_dir)
     return outcome.report
+
+
+def map_config(cfg: AdaptConfig):
+    """The map `uda-ros adapt` builds: MapConfig's defaults at the run's voxel size."""
+    from uda_ros.mapping.config import MapConfig
+
+    return MapConfig(voxel_size=cfg.voxel_size)
+
+
+def _settings(run: AdaptRun) -> dict[str, Any]:
+    """The run's own settings for the provenance: its fields but the method's (config), the inputs (recorded
+    with their fingerprints), where it writes and --force."""
+    skip = ("config", "bag", "test_bag", "model", "out", "force")
+    return {"command": "adapt", **{k: v for k, v in asdict(run).items() if k not in skip}}
+
+
+def _inputs(run: AdaptRun, model_path: Path) -> dict[str, Path | None]:
+    return {"bag": run.bag, "test_bag": run.test_bag, "model": model_path, "sam_checkpoint": run.config.sam_checkpoint}
+
+
+def expected_provenance(run: AdaptRun) -> dict[str, Any]:
+    """The provenance that run_adapt(run) would record now (its commit, argv and host those of this process)."""
+    from uda_ros.models.checkpoint import default_checkpoint_path
+
+    model_path = Path(run.model) if run.model else default_checkpoint_path()
+    return round_provenance(run.config, run.config.strategies, settings=_settings(run), inputs=_inputs(run, model_path),
+                            map_config=map_config(run.config))
+
+
+def is_current(run: AdaptRun) -> bool:
+    """run.out holds a finished run of this same experiment: its report's provenance matches what run_adapt(run)
+    would record in code fingerprint, configuration and inputs (eval/provenance.same_run). A report without
+    provenance, or one that cannot be read, is not current."""
+    import json
+
+    from uda_ros.eval.provenance import same_run
+
+    try:
+        report = json.loads((Path(run.out) / "report.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(report, dict) and same_run(report.get("provenance"), expected_provenance(run))
 
 
 def _save_models(run: AdaptRun, models: dict, model_path: Path, run_dir: Path) -> None:

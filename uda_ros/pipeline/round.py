@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from uda_ros.eval import provenance
+from uda_ros.mapping.config import MapConfig
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.stages import (
     Evaluation,
@@ -25,6 +27,7 @@ from uda_ros.pipeline.stages import (
     hit_fraction,
     instance_purity,
     pseudo_label_quality,
+    train_config,
     write_run_report,
 )
 
@@ -69,13 +72,25 @@ class RoundOutcome:
                                 gts=self.data.gts, evaluation=self.evaluation, figure_rows=figure_rows)
 
 
+def round_provenance(cfg: AdaptConfig, strategies: Sequence[str], *, settings: Mapping[str, Any],
+                     inputs: Mapping[str, Any], map_config: MapConfig | None = None) -> dict[str, Any]:
+    """report.json "provenance" of a round (eval/provenance.py): every resolved setting, by the config it
+    belongs to: the method's (AdaptConfig), the map's, Y^MC rendering's, refinement's, the fine-tuning of
+    each strategy, and the caller's own (settings: e.g. the graph's deploy mode); inputs: name -> path."""
+    config = {"adapt": cfg, "map": map_config or MapConfig(voxel_size=cfg.voxel_size), "render": cfg.render,
+              "refine": cfg.refine, "train": {s: train_config(cfg, s) for s in strategies if s != "pt"},
+              "run": settings}
+    return provenance.collect(config, inputs)
+
+
 def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
               source_model, cfg: AdaptConfig, *, strategies: Sequence[str] | None = None,
               frames: Mapping[str, int], config: Mapping[str, Any], stage_timing: Mapping[str, float] | None = None,
               started: float | None = None, checkpoint_dir: Path | None = None,
               checkpoint_meta: Mapping[str, Any] | None = None, log: Callable[[str], None] = tqdm.write,
               on_batch: Callable[[str, int], None] | None = None, progress: bool = True,
-              start_models: Mapping[str, Any] | None = None) -> RoundOutcome:
+              start_models: Mapping[str, Any] | None = None, settings: Mapping[str, Any] | None = None,
+              inputs: Mapping[str, Any] | None = None, map_config: MapConfig | None = None) -> RoundOutcome:
     """Scores, fine-tunes (strategies, default cfg.strategies) and evaluates one round; returns its report.
 
     test_frames: (rgb, ground truth[, group]) tuples, n_test of them (for the figure's spacing); frames
@@ -88,6 +103,8 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
     checkpoint_meta), one that exists is loaded instead of retrained, and an interrupted fine-tuning
     resumes from CHECKPOINT_DIR/<strategy>.train.pt. start_models: {strategy: model} fine-tuned instead of
     the source model (continual rounds); "pt" stays the source model.
+
+    settings, inputs, map_config: what the report's provenance records besides cfg (round_provenance).
     """
     from uda_ros.models.checkpoint import load_checkpoint, save_checkpoint
     from uda_ros.models.predictor import Predictor
@@ -142,6 +159,8 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
     if known:
         report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in known], [g for _, g in known])}
     report["config"] = {**config, "strategies": strategies}
+    report["provenance"] = round_provenance(cfg, strategies, settings=settings or {}, inputs=inputs or {},
+                                            map_config=map_config)
     timing["total"] = time.perf_counter() - started
     report["timing_s"] = {k: round(v, 2) for k, v in {**(stage_timing or {}), **timing}.items()}
     return RoundOutcome(report, models, evaluation, data, checkpoints)

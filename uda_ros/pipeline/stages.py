@@ -67,6 +67,14 @@ def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndar
     return LabeledImages([x for x, _ in pairs], [y for _, y in pairs], train_transform(input_norm=input_norm))
 
 
+def train_config(cfg: AdaptConfig, strategy: str):
+    """The TrainConfig that fine-tunes `strategy` (also what report.json's provenance records)."""
+    from uda_ros.train.config import TrainConfig
+
+    return TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed,
+                       freeze_batchnorm=cfg.freeze_batchnorm, loss=cfg.loss)
+
+
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
              cfg: AdaptConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print,
              on_batch=None, rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()):
@@ -77,15 +85,13 @@ def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarr
     source-domain (rgb, ground truth) pairs trained on beside them (train/rehearsal.py).
     """
     from uda_ros.models.registry import input_norm_of
-    from uda_ros.train.trainer import TrainConfig, train
+    from uda_ros.train.trainer import train
 
     # Fine-tune at the resolution the network was trained at, with its input normalisation.
     dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None), input_norm_of(model),
                                rehearsal)
-    tcfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=epochs_for(strategy, cfg.epochs), seed=cfg.seed,
-                       freeze_batchnorm=cfg.freeze_batchnorm, loss=cfg.loss)
-    train(model, dataset, tcfg, device=cfg.device, progress=progress, checkpoint_path=checkpoint_path, log=log,
-          on_batch=on_batch)
+    train(model, dataset, train_config(cfg, strategy), device=cfg.device, progress=progress,
+          checkpoint_path=checkpoint_path, log=log, on_batch=on_batch)
     return model.eval()
 
 

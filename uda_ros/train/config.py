@@ -8,7 +8,7 @@ from pathlib import Path
 from uda_ros.constants import LOSSES, NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.models.registry import DEFAULT_INPUT_NORM, DEFAULT_MODEL
-from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS, TARGET_EVAL_SEEDS
+from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS, TARGET_GAP_SEEDS
 
 SCHEDULES = ("constant", "poly")
 
@@ -66,7 +66,7 @@ class PretrainConfig:
     scale: tuple[float, float] | None = None  # random rescale range before the crop (needs crop)
     train: TrainConfig = field(default_factory=_pretrain_train_config)
     eval_source_seeds: tuple[int, ...] = SOURCE_EVAL_SEEDS
-    eval_target_seeds: tuple[int, ...] = TARGET_EVAL_SEEDS
+    eval_target_seeds: tuple[int, ...] = TARGET_GAP_SEEDS  # development rooms: nothing is scored on the evaluation set
     eval_frames_per_scene: int = 30
     eval_period_s: float = 1.0  # 30 frames 1 s apart: about one loop of each evaluation room
     half: bool = False  # store float16 parameters (half the file size)

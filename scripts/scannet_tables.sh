@@ -16,11 +16,10 @@
 # sequence) with each environment's run, OUT/<protocol>_<N>cm/<scene>_00/report.json, beside it.
 # Each sequence is converted once (`uda-ros scannet2bag --every N --keep-current`) into
 # BAGS/every<N>/<scene>_<seq> and reused while its source files (size, mtime) and settings are unchanged.
-# A run is kept when its report.json has this voxel size, epoch count, segmenter, model, SAM
-# checkpoint, bags and --adapt-args and is newer than its bags' conversion, so an interrupted
-# invocation continues where it stopped. --adapt-args (split on whitespace) go to every
-# `uda-ros adapt`, e.g. "--device cuda" or "--strategies pt,mc". A change of code is not detected:
-# move the old runs aside.
+# A run is kept when its report's provenance records this code, configuration and inputs (`uda-ros adapt
+# --keep-current`), so an interrupted invocation continues where it stopped and a change of code, settings
+# or bags runs it again. --adapt-args (split on whitespace) go to every `uda-ros adapt`, e.g. "--device
+# cuda" or "--strategies pt,mc".
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PY="$ROOT/.venv/bin/python"
@@ -79,7 +78,7 @@ for scene in $SCENES; do
   [[ "$scene" =~ ^scene[0-9]{4}$ ]] || die "--scenes: $scene is not a ScanNet scene such as scene0000"
 done
 read -ra EXTRA <<< "$ADAPT_ARGS"
-abspath() { "$PY" -c 'import os, sys; print(os.path.realpath(sys.argv[1]))' "$1"; }
+abspath() { realpath -m -- "$1"; }
 MODEL="$(abspath "$MODEL")"
 [ -z "$SAM" ] || SAM="$(abspath "$SAM")"
 OUT="$(abspath "$OUT")"
@@ -127,30 +126,6 @@ convert() {  # convert SCENE_SEQ: the bag, converted unless a current one is the
 for scene in "${environments[@]}"; do convert "${scene}_00"; done
 for scene in "${seconds[@]+"${seconds[@]}"}"; do convert "${scene}_01"; done
 
-fresh() {  # fresh RUN BAG [TEST_BAG]: RUN/report.json was made with these settings, after its bags
-  local run="$1"; shift
-  [ -f "$run/report.json" ] || return 1
-  "$PY" - "$run" "$VOXEL" "$EPOCHS" "$SEGMENTER" "$MODEL" "$SAM" "$ADAPT_ARGS" "$@" <<'PY' || return 1
-import json, os, sys
-from pathlib import Path
-run, voxel, epochs, segmenter, model, sam, adapt_args, bag, *test = sys.argv[1:]
-real = lambda p: os.path.realpath(p) if p else None
-try:
-    c = json.loads((Path(run) / "report.json").read_text()).get("config", {})
-    recorded = (Path(run) / "adapt_args.txt").read_text().rstrip("\n")
-    same = (float(c.get("voxel_size", -1)) == float(voxel) and c.get("epochs") == int(epochs)
-            and c.get("segmenter") == segmenter and real(c.get("model")) == model
-            and (segmenter != "sam" or real(c.get("sam_checkpoint")) == sam)
-            and real(c.get("bag")) == real(bag) and real(c.get("test_bag")) == real(test[0] if test else None)
-            and recorded == adapt_args)
-except (OSError, ValueError, AttributeError):
-    same = False
-sys.exit(0 if same else 1)
-PY
-  local bag
-  for bag in "$@"; do [ "$run/report.json" -nt "$bag/scannet2bag.json" ] || return 1; done
-}
-
 tables=()
 for protocol in $PROTOCOLS; do
   if [ "$protocol" = same ]; then scenes=("${environments[@]}"); else scenes=("${seconds[@]+"${seconds[@]}"}"); fi
@@ -165,17 +140,12 @@ for protocol in $PROTOCOLS; do
       bags=("$BAGS/${scene}_00") test=()
       if [ "$protocol" = cross ]; then bags+=("$BAGS/${scene}_01"); test=(--test-bag "$BAGS/${scene}_01"); fi
       run="$OUT/$name/${scene}_00"
-      if fresh "$run" "${bags[@]}"; then
-        say "$protocol, voxel $VOXEL m, $scene: kept $run"
-      else
-        say "$protocol, voxel $VOXEL m, $scene -> $run"
-        rm -f "$run/adapt_args.txt"
-        sam=()
-        [ "$SEGMENTER" != sam ] || sam=(--sam-checkpoint "$SAM")
-        "${UDA[@]}" adapt "${bags[0]}" "${test[@]+"${test[@]}"}" --voxel-size "$VOXEL" --epochs "$EPOCHS" \
-          --segmenter "$SEGMENTER" "${sam[@]+"${sam[@]}"}" --model "$MODEL" --out "$run" "${EXTRA[@]+"${EXTRA[@]}"}"
-        printf '%s\n' "$ADAPT_ARGS" > "$run/adapt_args.txt"
-      fi
+      say "$protocol, voxel $VOXEL m, $scene -> $run"
+      sam=()
+      [ "$SEGMENTER" != sam ] || sam=(--sam-checkpoint "$SAM")
+      "${UDA[@]}" adapt "${bags[0]}" "${test[@]+"${test[@]}"}" --voxel-size "$VOXEL" --epochs "$EPOCHS" \
+        --segmenter "$SEGMENTER" "${sam[@]+"${sam[@]}"}" --model "$MODEL" --out "$run" --keep-current \
+        "${EXTRA[@]+"${EXTRA[@]}"}"
       dirs+=("$run")
     done
     "${UDA[@]}" table "${dirs[@]}" --out "$OUT/$name"

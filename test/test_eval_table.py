@@ -23,13 +23,19 @@ def test_table_layout_average_and_relative_deltas(tmp_path):
              {"pt": 30.0, "mc": 32.0, "ir_g": 33.0, "ir_i": 31.0, "ir_gi": 36.0})
     rows = load_runs([a, b])
     pseudo = markdown_table(rows, "pseudo_labels")
-    assert "| scene_a | 40.0 | 50.0 | +25.0% | **55.0** | +10.0% | 52.0 | +4.0% |" in pseudo
-    # average row: mc 45, ir_g 46.5 -> +3.3%, ir_i 48 -> +6.7% (best)
-    assert "| **average** | 35.0 | 45.0 | +28.6% | 46.5 | +3.3% | **48.0** | +6.7% |" in pseudo
+    # one scene is one unit: no standard error, so no lead can be shown to exceed it (no bold)
+    assert "| scene_a | 40.0 | 50.0 | +25.0% | 55.0 | +10.0% | 52.0 | +4.0% |" in pseudo
+    # average row: mc 45, ir_g 46.5 -> +3.3%, ir_i 48 -> +6.7% (best, but ir_i - ir_g = -3, +6 has standard
+    # error 4.5 > its mean 1.5: not bold)
+    assert "| **average** | 35.0 ± 5.0 | 45.0 ± 5.0 | +28.6% | 46.5 ± 8.5 | +3.3% | 48.0 ± 4.0 | +6.7% |" in pseudo
     # ir_g - mc per scene: +5, -2 -> mean +1.5, standard error 3.5
     assert "scene by scene" in pseudo and "IR_G +1.50 ± 3.50 (above MC in 1 of 2)" in pseudo
     adapted = markdown_table(rows, "adapted")
-    assert "IR_GI" in adapted and "| scene_b | 30.0 | 32.0 | +6.7% | 33.0 | +3.1% | 31.0 | -3.1% | **36.0** | +12.5% |" in adapted
+    assert "IR_GI" in adapted
+    assert "| scene_b | 30.0 | 32.0 | +6.7% | 33.0 | +3.1% | 31.0 | -3.1% | 36.0 | +12.5% |" in adapted
+    # ir_gi 42 leads ir_g 39.5 by 2, 3 (mean 2.5, standard error 0.5): bold
+    assert ("| **average** | 35.0 ± 5.0 | 38.5 ± 6.5 | +10.0% | 39.5 ± 6.5 | +2.6% | 39.0 ± 8.0 | +1.3% | "
+            "**42.0 ± 6.0** | +9.1% |") in adapted
     text = write_table(rows, tmp_path / "table")
     assert (tmp_path / "table" / "table.md").read_text().startswith(text)
     assert (tmp_path / "table" / "adapted.png").stat().st_size > 1000
@@ -39,7 +45,9 @@ def test_missing_strategy_shows_dash(tmp_path):
     a = _run(tmp_path, "a", {"pt": 40.0, "mc": 50.0}, {"pt": 40.0})
     b = _run(tmp_path, "b", {"pt": 40.0, "mc": 50.0, "ir_g": 60.0}, {"pt": 41.0})
     text = markdown_table(load_runs([a, b]), "pseudo_labels")
-    assert "| a | 40.0 | **50.0** | +25.0% | – | – |" in text
+    assert "| a | 40.0 | 50.0 | +25.0% | – | – |" in text
+    # a strategy that one scene lacks has no average (an average over fewer scenes would not compare)
+    assert "| **average** | 40.0 ± 0.0 | **50.0 ± 0.0** | +25.0% | – | – |" in text
 
 
 def test_bad_run_dirs(tmp_path):
@@ -99,11 +107,12 @@ def test_training_seeds_of_a_scene_are_averaged_and_listed_per_seed(tmp_path):
     adapted = markdown_table(load_runs(runs), "adapted")
     assert "mean of its runs, 2 a scene, with training seeds 0, 1." in adapted
     # scene a: mc (50+48)/2 = 49, ir_gi (49+51)/2 = 50 -> +2.0 %; one row per scene, not per run
-    assert "| a | 49.0 | **50.0** | +2.0% |" in adapted and adapted.count("| a |") == 1
-    assert "| **average** | 40.0 | **40.2** | +0.6% |" in adapted
+    assert "| a | 49.0 ± 1.0 | 50.0 ± 1.0 | +2.0% |" in adapted and adapted.count("| a |") == 1
+    # over rooms and seeds (4 runs): ir_gi leads by 0.25 with a paired standard error of 0.95: no bold
+    assert "| **average** | 40.0 ± 5.2 | 40.2 ± 5.6 | +0.6% |" in adapted
     # seed 0 alone: mc 40.0 beats ir_gi 39.5; the per-seed rows keep that visible
-    assert "| average, seed 0 | **40.0** | 39.5 | -1.2% |" in adapted
-    assert "| average, seed 1 | 40.0 | **41.0** | +2.5% |" in adapted
+    assert "| average, seed 0 | 40.0 ± 10.0 | 39.5 ± 9.5 | -1.2% |" in adapted
+    assert "| average, seed 1 | 40.0 ± 8.0 | 41.0 ± 10.0 | +2.5% |" in adapted
     # run by run: ir_gi - mc = -1, 0, +3, -1 -> mean +0.25, standard error 0.95, above in 1 of 4
     assert "IR_GI +0.25 ± 0.95 (above MC in 1 of 4)" in adapted
     # the bars carry the spread over seeds: scene a's mc 50, 48 -> std 1.41; the average's ir_gi 39.5, 41 -> 1.06
@@ -136,8 +145,62 @@ def test_oracle_upper_bound_row_and_instance_purity_table(tmp_path):
         runs.append(d)
     text = write_table(load_runs(runs), None)
     # the oracle row: PT and MC as the network gives them, IR from ground-truth masks (mean 52, 50)
-    assert "| *oracle instance masks (upper bound: uses ground truth)* | 30.0 | 40.0 | +33.3% | **52.0** | +30.0% |" \
-           " 50.0 | +25.0% |" in text
+    assert ("| *oracle instance masks (upper bound: uses ground truth)* | 30.0 ± 0.0 | 40.0 ± 0.0 | +33.3% | "
+            "52.0 ± 8.0 | +30.0% | 50.0 ± 0.0 | +25.0% |") in text
     assert "2 scenes." in text
     assert "| a | 80.0 | 10.0 | 80.0 | 10.0 | 80.0 | 10.0 |" in text
     assert "| **average** | 85.0 | 10.0 | 85.0 | 10.0 | 85.0 | 10.0 |" in text
+
+
+def _provenanced_run(tmp_path, name, seed, adapted, **adapt_settings):
+    from uda_ros.eval.provenance import jsonable
+    from uda_ros.pipeline.config import AdaptConfig
+
+    d = tmp_path / f"seed{seed}" / name
+    d.mkdir(parents=True)
+    config = {"adapt": jsonable(AdaptConfig(seed=seed, **adapt_settings)), "train": {"mc": {"seed": seed}}}
+    prov = {"commit": "abc1234def", "dirty": False, "code": "c0de", "config": config, "inputs": {}}
+    (d / "report.json").write_text(json.dumps({"adapted": adapted, "config": {"seed": seed}, "provenance": prov}))
+    return d
+
+
+def test_runs_of_different_configurations_are_refused_unless_allowed(tmp_path, capsys):
+    from uda_ros.cli.main import main
+
+    same = [_provenanced_run(tmp_path, "a", sd, {"mc": 40.0 + sd}) for sd in (0, 1)]  # the training seed may differ
+    text = write_table(load_runs(same), None)
+    assert "Provenance of the 2 runs: configuration " in text and "(2 runs). Commits: abc1234def (2)." in text
+    other = _provenanced_run(tmp_path, "b", 0, {"mc": 30.0}, epochs=5)
+    runs = [*same, other]
+    with pytest.raises(InputError, match="the runs hold 2 configurations .*--allow-mixed"):
+        write_table(load_runs(runs), None)
+    assert main(["table", *map(str, runs)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "refusing to average" in err[0]
+    assert main(["table", *map(str, runs), "--allow-mixed"]) == 0
+    out = capsys.readouterr().out
+    assert "Mixed configurations (--allow-mixed)" in out and "- adapt.epochs: configuration" in out
+    assert " 10; configuration " in out and out.count("- ") >= 1 and "adapt.seed" not in out
+
+
+def test_reports_without_provenance_are_an_unknown_configuration(tmp_path):
+    old = [_run(tmp_path, n, {"pt": 40.0}, {"pt": 40.0}) for n in ("a", "b")]
+    assert "unknown configuration (2 runs)" in write_table(load_runs(old), None)
+    new = _provenanced_run(tmp_path, "c", 0, {"pt": 41.0})
+    with pytest.raises(InputError, match="2 configurations"):
+        write_table(load_runs([*old, new]), None)
+    mixed = write_table(load_runs([*old, new]), None, allow_mixed=True)
+    assert "2 reports record no provenance" in mixed and "- code: unknown configuration null" in mixed
+
+
+def test_bold_only_where_the_lead_exceeds_the_paired_standard_error():
+    from uda_ros.eval.table import leader, mean_se
+
+    steady = np.array([[40.0, 41.0], [30.0, 31.5], [50.0, 50.5]])  # +1, +1.5, +0.5: mean 1, s.e. 0.29
+    assert leader(steady) == 1
+    noisy = np.array([[40.0, 43.0], [30.0, 28.0], [50.0, 51.5]])  # +3, -2, +1.5: mean 0.83, s.e. 1.48
+    assert leader(noisy) is None
+    assert leader(steady[:1]) is None  # one unit: no standard error, no claim
+    mean, se = mean_se(steady)
+    assert mean[1] == pytest.approx(41.0) and se[1] == pytest.approx(np.std([41, 31.5, 50.5], ddof=1) / np.sqrt(3))
+    assert np.isnan(mean_se(np.array([[1.0, np.nan], [2.0, 3.0]]))[0][1])  # a missing unit: no mean

@@ -95,7 +95,7 @@ def test_both_protocols_end_to_end_and_a_rerun_reuses_conversions_and_runs(tmp_p
     assert again.returncode == 0, again.stderr[-3000:]
     assert mtimes(bags + reports) == before
     assert again.stdout.count("kept: converted before from the same sources") == 3
-    assert again.stdout.count(": kept ") == 3
+    assert again.stdout.count("its report records this code, configuration and inputs") == 3
     assert elapsed < 30, f"a rerun with nothing to do took {elapsed:.0f} s"
 
 

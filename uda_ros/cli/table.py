@@ -15,12 +15,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "or a new or empty one; other files in it are left alone)")
     p.add_argument("--force", action="store_true",
                    help="write into --out even when it is not a table directory of this project")
+    p.add_argument("--sections", default="pseudo_labels,adapted",
+                   help="comma list of the tables to make: pseudo_labels (adapt frames), adapted (test frames)")
+    p.add_argument("--allow-mixed", action="store_true",
+                   help="average runs of different configurations (code, settings; the training seed aside) and "
+                        "list the settings that differ; by default such runs are refused")
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.eval.table import check_table_out, load_runs, write_table
+    from uda_ros.errors import InputError
+    from uda_ros.eval.table import SECTIONS, check_table_out, load_runs, write_table
 
+    sections = tuple(s.strip() for s in args.sections.split(",") if s.strip())
+    if not sections or (bad := [s for s in sections if s not in SECTIONS]):
+        raise InputError(f"--sections: {','.join(bad) if sections else 'empty'}; choose from {', '.join(SECTIONS)}")
     if args.out is not None:
         check_table_out(args.out, args.runs, force=args.force)
-    print(write_table(load_runs(args.runs), args.out, force=args.force))
+    print(write_table(load_runs(args.runs), args.out, force=args.force, allow_mixed=args.allow_mixed,
+                      sections=sections))
     return 0

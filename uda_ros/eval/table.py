@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from uda_ros.errors import InputError
+from uda_ros.eval import provenance
 from uda_ros.io.outputs import TABLE_FILES as outputs_table_files
 
 SECTIONS = {"pseudo_labels": ("pt", "mc", "ir_g", "ir_i"), "adapted": ("pt", "mc", "ir_g", "ir_i", "ir_gi")}
@@ -130,6 +131,78 @@ def seed_averages(rows: list[RunRow], section: str, strategies: list[str]) -> di
     return out
 
 
+UNKNOWN = "unknown configuration"
+
+
+def _settings(prov: dict) -> dict:
+    """A run's code fingerprint and resolved configuration without its training seed (the one setting the
+    runs of a table vary on purpose); inputs are the scenes, not settings."""
+    config = json.loads(json.dumps(prov["config"]))
+    config.get("adapt", {}).pop("seed", None)
+    for train in (config.get("train") or {}).values():
+        if isinstance(train, dict):
+            train.pop("seed", None)
+    return {"code": prov.get("code"), **config}
+
+
+def configuration(report: dict) -> str:
+    """The key of a run's configuration (_settings as JSON), or UNKNOWN for a report without provenance."""
+    prov = report.get("provenance")
+    if not isinstance(prov, dict) or not isinstance(prov.get("config"), dict):
+        return UNKNOWN
+    return json.dumps(_settings(prov), sort_keys=True)
+
+
+def configurations(runs: list[RunRow]) -> dict[str, list[RunRow]]:
+    groups: dict[str, list[RunRow]] = {}
+    for r in runs:
+        groups.setdefault(configuration(r.report), []).append(r)
+    return groups
+
+
+def _label(key: str) -> str:
+    import hashlib
+
+    return UNKNOWN if key == UNKNOWN else "configuration " + hashlib.sha256(key.encode()).hexdigest()[:8]
+
+
+def provenance_summary(runs: list[RunRow]) -> str:
+    """Which commits and configurations the runs hold, in one paragraph."""
+    commits: dict[str, int] = {}
+    for r in runs:
+        prov = r.report.get("provenance")
+        if isinstance(prov, dict):
+            name = (prov.get("commit") or "no git checkout")[:10] + (" (dirty)" if prov.get("dirty") else "")
+            commits[name] = commits.get(name, 0) + 1
+    groups = configurations(runs)
+    parts = [f"{_label(k)} ({len(v)} run{'s' * (len(v) != 1)})" for k, v in groups.items()]
+    text = f"Provenance of the {len(runs)} run{'s' * (len(runs) != 1)}: " + ", ".join(parts) + "."
+    if commits:
+        text += " Commits: " + ", ".join(f"{c} ({n})" for c, n in commits.items()) + "."
+    if UNKNOWN in groups:
+        text += (f" {len(groups[UNKNOWN])} report{'s' * (len(groups[UNKNOWN]) != 1)} record no provenance (written "
+                 "before reports recorded it): their code and configuration are unknown.")
+    return text + "\n"
+
+
+def check_mixed(runs: list[RunRow], allow_mixed: bool = False) -> str:
+    """Refuses (InputError, one line) runs of more than one configuration unless allow_mixed; then returns the
+    settings that differ, one line each (empty for one configuration)."""
+    groups = configurations(runs)
+    if len(groups) < 2:
+        return ""
+    if not allow_mixed:
+        other = next(iter(list(groups.values())[1]))
+        raise InputError(f"{other.path}: the runs hold {len(groups)} configurations ("
+                         + ", ".join(f"{_label(k)}: {len(v)} runs" for k, v in groups.items())
+                         + "); refusing to average them (--allow-mixed averages them and lists the differences)")
+    settings = {_label(k): (_settings(v[0].report["provenance"]) if k != UNKNOWN else {}) for k, v in groups.items()}
+    lines = ["Mixed configurations (--allow-mixed): the runs differ in"]
+    for key, values in provenance.differences(settings).items():
+        lines.append(f"- {key}: " + "; ".join(f"{name} {json.dumps(v)}" for name, v in values.items()))
+    return "\n".join(lines) + "\n"
+
+
 def _rel(value: float, ref: float) -> float:
     return (value / ref - 1.0) * 100.0 if ref else float("nan")
 
@@ -177,7 +250,37 @@ def section_matrix(rows: list[RunRow], section: str,
     return present, values.reshape(len(rows), len(present))
 
 
+def mean_se(units: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column of units[unit, strategy]: the mean and its standard error (NaN with fewer than two units).
+    A column with a missing unit has no mean: an average over fewer units would not be comparable."""
+    n = units.shape[0]
+    mean = units.mean(axis=0) if n else np.full(units.shape[1], np.nan)
+    se = units.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full(units.shape[1], np.nan)
+    return mean, se
+
+
+def leader(units: np.ndarray) -> int | None:
+    """The column to bold: the best mean, where its lead over the runner-up exceeds the standard error of
+    their paired difference over the units (rooms, seeds); None when it does not, or with one unit."""
+    mean, _ = mean_se(units)
+    order = [i for i in np.argsort(-np.nan_to_num(mean, nan=-np.inf)) if np.isfinite(mean[i])]
+    if len(order) < 2 or units.shape[0] < 2:
+        return None
+    d = units[:, order[0]] - units[:, order[1]]
+    return int(order[0]) if d.mean() > d.std(ddof=1) / np.sqrt(len(d)) else None
+
+
+def _cell(mean: float, se: float, bold: bool) -> str:
+    if not np.isfinite(mean):
+        return "–"
+    text = f"{mean:.1f}" + (f" ± {se:.1f}" if np.isfinite(se) else "")
+    return f"**{text}**" if bold else text
+
+
 def markdown_table(runs: list[RunRow], section: str) -> str:
+    """One row a scene (mean ± standard error over its training seeds), the average (over rooms and seeds:
+    every run for the adapted models, every scene for the pseudo-labels, which no training seed changes),
+    the single-seed averages, and bold only where a lead exceeds the standard error of the paired difference."""
     rows = merge_seeds(runs)
     strategies, values = section_matrix(rows, section)
     if not strategies:
@@ -189,54 +292,63 @@ def markdown_table(runs: list[RunRow], section: str) -> str:
             header.append("Δ vs PT")
         elif s.startswith("ir") and "mc" in strategies:
             header.append("Δ vs MC")
+    adapted = section == "adapted"
+    scenes = by_scene(runs)
+    # Each row's units: the values its mean and standard error are taken over.
+    units = [section_matrix(scenes[r.name], section, strategies)[1] if adapted else values[i:i + 1]
+             for i, r in enumerate(rows)]
     names = [r.name for r in rows] + ["**average**"]
-    matrix = np.vstack([values, np.nanmean(values, axis=0, keepdims=True)]) if len(rows) else values
+    units.append(section_matrix(runs, section, strategies)[1] if adapted else values)
     lines = [f"### {TITLES[section]}", ""]
     if any(len(r.seeds) > 1 for r in rows):
         per_seed = seed_averages(runs, section, strategies)
-        names += [f"average, seed {sd}" for sd in per_seed]
-        matrix = np.vstack([matrix, *per_seed.values()])
+        for sd in per_seed:
+            names.append(f"average, seed {sd}")
+            units.append(section_matrix([r for r in runs if r.seeds == (sd,)], section, strategies)[1])
         counts = sorted({len(r.seeds) for r in rows})
         seeds = ", ".join(map(str, sorted({sd for r in rows for sd in r.seeds if sd is not None})))
         runs_each = str(counts[0]) if len(counts) == 1 else f"{counts[0]} to {counts[-1]}"
         lines += [f"Each scene: the mean of its runs, {runs_each} a scene, with training seeds {seeds}. "
                   "Rows \"average, seed k\" are the single-seed averages.", ""]
-    if section == "pseudo_labels" and (oracle := oracle_average(rows, strategies)) is not None:
+    oracle = oracle_units(rows, strategies) if section == "pseudo_labels" else None
+    if oracle is not None:
         names.append("*oracle instance masks (upper bound: uses ground truth)*")
-        matrix = np.vstack([matrix, oracle])
+        units.append(oracle)
     n_seeds = len({sd for r in rows for sd in r.seeds})
     lines += [f"{len(rows)} scene{'s' * (len(rows) != 1)}"
-              + ("" if section == "pseudo_labels" else f", {n_seeds} training seed{'s' * (n_seeds != 1)}") + ".", ""]
+              + ("" if section == "pseudo_labels" else f", {n_seeds} training seed{'s' * (n_seeds != 1)}")
+              + ". Cells: mean ± standard error (over the training seeds of a scene; over "
+              + ("rooms and seeds" if adapted else "scenes") + " in the averages); bold: the best, where its lead "
+              "over the runner-up exceeds the standard error of their paired difference.", ""]
     lines += ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
-    for name, vals in zip(names, matrix, strict=True):
-        by = dict(zip(strategies, vals, strict=True))
-        best = np.nanmax(vals) if np.any(np.isfinite(vals)) else np.nan
+    for name, u in zip(names, units, strict=True):
+        mean, se = mean_se(u)
+        best = leader(u)
+        by = dict(zip(strategies, mean, strict=True))
         cells = [name]
-        for s in strategies:
-            v = by[s]
-            cells.append("–" if not np.isfinite(v) else (f"**{v:.1f}**" if v == best else f"{v:.1f}"))
+        for i, s in enumerate(strategies):
+            cells.append(_cell(mean[i], se[i], i == best))
             ref = "pt" if s == "mc" else "mc" if s.startswith("ir") else None
             if ref in by and (s == "mc" or s.startswith("ir")):
-                d = _rel(v, by[ref])
+                d = _rel(mean[i], by[ref])
                 cells.append("–" if not np.isfinite(d) else f"{d:+.1f}%")
         lines.append("| " + " | ".join(cells) + " |")
     # Pseudo-labels do not depend on the training seed: one pair per scene, not per run.
-    deltas = paired_deltas(runs, section, "run") if section == "adapted" else paired_deltas(rows, section, "scene")
+    deltas = paired_deltas(runs, section, "run") if adapted else paired_deltas(rows, section, "scene")
     return "\n".join(lines) + "\n" + (f"\n{deltas}" if deltas else "")
 
 
-def oracle_average(rows: list[RunRow], strategies: list[str]) -> np.ndarray | None:
-    """Scene average of the pseudo-labels that ground-truth instance masks give (report pseudo_labels_oracle);
-    the other strategies' cells are what the network's own labels give (PT, MC: no masks involved)."""
+def oracle_units(rows: list[RunRow], strategies: list[str]) -> np.ndarray | None:
+    """Per scene, the pseudo-labels that ground-truth instance masks give (report pseudo_labels_oracle); the
+    other strategies' cells are what the network's own labels give (PT, MC: no masks involved)."""
     oracle = [r.report["pseudo_labels_oracle"] for r in rows if r.report.get("pseudo_labels_oracle")]
     if len(oracle) != len(rows) or not rows:
         return None
     _, values = section_matrix(rows, "pseudo_labels", strategies)
-    out = np.nanmean(values, axis=0)
     for i, s in enumerate(strategies):
         if s in oracle[0]:
-            out[i] = float(np.mean([o.get(s, np.nan) for o in oracle]))
-    return out
+            values[:, i] = [o.get(s, np.nan) for o in oracle]
+    return values
 
 
 PURITY_SETS = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
@@ -307,35 +419,40 @@ def check_table_out(out: Path, run_dirs: list[Path], *, force: bool = False) -> 
     outputs.check_out(out, outputs.TABLE_DIR, inputs=reads, force=force, inputs_may_lie_inside=True)
 
 
-def write_table(runs: list[RunRow], out: Path | None, *, force: bool = False) -> str:
+def write_table(runs: list[RunRow], out: Path | None, *, force: bool = False, allow_mixed: bool = False,
+                sections: tuple[str, ...] = tuple(SECTIONS)) -> str:
     """The Markdown tables; with `out`, also table.md, one grouped-bar plot per section and the scene grids.
 
     Every input (reports and figure_rows.npz) is read and checked before anything is written; table.md
     is written first (it marks the directory as a table of this project), then the plots. Files of
-    TABLE_FILES that this table does not write are removed; other files in `out` are left alone.
+    TABLE_FILES that this table does not write are removed; other files in `out` are left alone. Runs of
+    different configurations are refused unless allow_mixed (check_mixed). sections: which of SECTIONS
+    (e.g. only the pseudo-labels, which no training seed changes).
     """
     from uda_ros.eval.figures import label_grid, strategy_bars
     from uda_ros.eval.report import write_text
 
+    mixed = check_mixed(runs, allow_mixed)
     rows = merge_seeds(runs)
-    text = "\n".join(t for t in (*(markdown_table(runs, s) for s in SECTIONS), purity_table(rows)) if t)
+    text = "\n".join(t for t in (provenance_summary(runs), mixed, *(markdown_table(runs, s) for s in sections),
+                                  purity_table(rows)) if t)
     if out is None:
         return text
     out = Path(out)
     check_table_out(out, [r.path for r in runs if r.path is not None], force=force)
     bars = []
-    for section in SECTIONS:
+    for section in sections:
         strategies, values = section_matrix(rows, section)
         if not strategies:
             continue
         groups = {r.name: {s: float(v) for s, v in zip(strategies, vals, strict=True) if np.isfinite(v)}
                   for r, vals in zip(rows, values, strict=True)}
-        groups["average"] = {s: float(v) for s, v in zip(strategies, np.nanmean(values, axis=0), strict=True)}
+        groups["average"] = {s: float(v) for s, v in zip(strategies, values.mean(axis=0), strict=True)}
         errors = seed_spread(runs, section, strategies) or None  # empty: one run a scene
         title = TITLES[section] + (" ± std over training seeds" if errors else "")
         bars.append((out / f"{section}.png", groups, title, errors))
     grids = [(out / f"scenes_{group}.png", group, picked) for group in SCENE_GRIDS
-             if (picked := _scene_rows(rows, group))]
+             if group in sections and (picked := _scene_rows(rows, group))]
     pictures = [p.name for p, *_ in bars] + [p.name for p, *_ in grids]
     if os.path.lexists(out) and not out.is_dir():  # a file, replaced only with force (check_table_out)
         out.unlink()

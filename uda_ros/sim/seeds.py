@@ -47,6 +47,8 @@ TARGET_DEV_SEEDS: tuple[int, ...] = tuple(range(110, 125)) + tuple(range(100, 11
 TARGET_GAP_SEEDS: tuple[int, ...] = tuple(range(100, 110))
 BUILDING_EVAL_SEEDS: tuple[int, ...] = tuple(range(400, 403))
 BUILDING_DEV_SEEDS: tuple[int, ...] = tuple(range(210, 220)) + tuple(range(200, 205))
+#: Fine-tuning seeds of the published tables (`uda-ros tables`): one run per room and training seed.
+TRAINING_SEEDS: tuple[int, ...] = (0, 1, 2)
 
 # Not a multiple of 5, so that room k + 1 has the next room type; larger than any building seed, so
 # that no two (building, room) pairs share a seed.

@@ -1,0 +1,74 @@
+"""`uda-ros tables`: the plan of the published results (uda_ros/eval/published.py), --dry-run, --lock."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import re
+
+from uda_ros.cli.main import main
+from uda_ros.eval.published import GRAPH_COMMAND, Step, graph_current
+from uda_ros.sim import seeds
+
+
+def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
+    assert main(["tables", "--all", "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    commands = [line for line in lines if not line.startswith("#")]
+    assert len(commands) == sum(line.startswith("# ") for line in lines)  # a label above each command
+    adapts = [c for c in commands if c.startswith("uda-ros adapt")]
+    rooms, trains = len(seeds.TARGET_EVAL_SEEDS), len(seeds.TRAINING_SEEDS)
+    assert len(adapts) == 2 * rooms * trains + len(seeds.BUILDING_EVAL_SEEDS)  # same + cross, and offline buildings
+    assert all("--keep-current" in c for c in adapts)
+    used = {int(n) for c in commands for n in re.findall(r"--seed (\d+) ", c + " ") if "sim" in c}
+    assert used == set(seeds.TARGET_EVAL_SEEDS) | set(seeds.BUILDING_EVAL_SEEDS)
+    assert {int(n) for c in adapts for n in re.findall(r"--seed (\d+)", c)} == set(seeds.TRAINING_SEEDS)
+    assert all("--voxel-size 0.05" in c for c in adapts if "target_seed" in c)
+    graphs = [c for c in commands if "run_graph.sh" in c]
+    assert len(graphs) == len(seeds.BUILDING_EVAL_SEEDS)
+    # The shipped defaults: only evaluation options besides the rounds, no node's method parameter.
+    for c in graphs:
+        assert "--rounds-every 80" in c and "--test-bag" in c and "trainer_node" not in c
+        assert re.findall(r"-p (\S+)", c) == ["bag_player_node:pause_for_rounds:=true",
+                                              "bag_player_node:test_rate:=0.0"]
+    tables = [c for c in commands if c.startswith("uda-ros table ")]
+    assert [c.rsplit("/", 1)[1] for c in tables] == ["same_5cm", "pseudo_labels_5cm", "cross_5cm"]
+    assert tables[0].count("/report.json") == 0 and tables[0].count("target_seed") == rooms * trains
+    assert "--sections pseudo_labels" in tables[1] and tables[1].count("train_seed0/") == rooms
+    assert sum("building_table.py" in c for c in commands) == len(seeds.BUILDING_EVAL_SEEDS)
+
+
+def test_one_table_a_held_lock_and_bad_choices_are_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["tables", "--tables", "cross", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "same_5cm" not in out and "run_graph.sh" not in out and "cross_5cm" in out
+    for args, message in ((["--all", "--tables", "same"], "one of them"), ([], "give --all"),
+                          (["--tables", "same,rooms"], "unknown rooms")):
+        assert main(["tables", *args, "--dry-run"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    lock = tmp_path / "tables.lock"
+    with open(lock, "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(["tables", "--tables", "same", "--lock", str(lock), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "held by another" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_graph_run_is_current_for_this_code_these_bags_and_this_command(tmp_path):
+    from uda_ros.eval.provenance import code_fingerprint, input_fingerprint
+
+    bag, run = tmp_path / "seq0", tmp_path / "run"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("walk")
+    run.mkdir()
+    step = Step("graph", ("scripts/run_graph.sh", str(bag), "--rounds-every", "80"), "graph", run)
+    prov = {"code": code_fingerprint(), "inputs": {"bag": {"path": str(bag), "sha256": input_fingerprint(bag)}}}
+    (run / "report.json").write_text(json.dumps({"adapted": {"pt": 1.0}, "provenance": prov}))
+    assert not graph_current(step)  # not made by this command (no record of it)
+    (run / GRAPH_COMMAND).write_text(json.dumps(list(step.argv)))
+    assert graph_current(step)
+    assert not graph_current(Step("graph", (*step.argv, "--replay", "0"), "graph", run))
+    (bag / "metadata.yaml").write_text("another walk")
+    assert not graph_current(step)

@@ -15,11 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
+from uda_ros.errors import InputError
+from uda_ros.eval import provenance
+from uda_ros.eval.table import UNKNOWN, check_mixed, configuration, load_runs, provenance_summary
 
-def load(group_dir: Path) -> dict[str, dict[str, float]]:
-    """{room: adapted mIoU per strategy} of the target_seed* runs under group_dir."""
-    return {p.parent.name.removeprefix("target_seed"): json.loads(p.read_text())["adapted"]
-            for p in sorted(group_dir.glob("target_seed*/report.json"))}
+
+def load(group_dir: Path) -> tuple[dict[str, dict[str, float]], str, dict]:
+    """{room: adapted mIoU per strategy} of the target_seed* runs under group_dir, their provenance summary and
+    their configuration ({} when unknown); a group of runs of several configurations is refused (InputError)."""
+    runs = load_runs(sorted(group_dir.glob("target_seed*/report.json")))
+    check_mixed(runs)
+    key = configuration(runs[0].report)
+    return ({r.name.removeprefix("target_seed"): r.report["adapted"] for r in runs}, provenance_summary(runs),
+            {} if key == UNKNOWN else json.loads(key))
 
 
 def table(groups: dict[str, dict[str, dict[str, float]]], strategies: list[str]) -> str:
@@ -50,14 +58,24 @@ def main(argv: list[str]) -> int:
                    help="a run group: NAME=DIR with DIR/target_seed*/report.json (the first is the baseline)")
     p.add_argument("--strategies", default="pt,mc,ir_gi")
     args = p.parse_args(argv)
-    groups = {}
+    groups, held, configs = {}, {}, {}
     for spec in args.group:
         name, _, folder = spec.partition("=")
-        if not folder or not (runs := load(Path(folder))):
+        if not folder or not list(Path(folder).glob("target_seed*/report.json")):
             print(f"ablation_table: --group {spec}: no target_seed*/report.json under {folder!r}", file=sys.stderr)
             return 2
-        groups[name] = runs
+        try:
+            groups[name], held[name], configs[name] = load(Path(folder))
+        except InputError as exc:
+            print(f"ablation_table: error: {exc}", file=sys.stderr)
+            return 2
     print(table(groups, [s for s in args.strategies.split(",") if s]))
+    print("")
+    for name, summary in held.items():
+        print(f"- {name}: {summary.strip()}")
+    # What sets the groups apart, as their provenance records it (nothing for reports without provenance).
+    for key, values in provenance.differences(configs).items():
+        print(f"- the groups differ in {key}: " + "; ".join(f"{n} {v}" for n, v in values.items()))
     return 0
 
 

@@ -13,11 +13,11 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 from uda_ros.eval.report import rounds_table, write_text
+from uda_ros.eval.table import RunRow, provenance_summary
 
 RUNS = {"previous": "continual (round before's models + replay memory)", "replay0": "continual, no replay memory",
         "every_round": "continual, every round's model deployed (self-training loop)",
@@ -51,13 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     strategies = list(dict.fromkeys(s for r in reports.values() for s in r.get("adapted", {})))
     first = next(iter(reports.values()))
     cfg = first.get("config", {})
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).resolve().parents[1]).stdout.strip()
     args.out.mkdir(parents=True, exist_ok=True)
     bag = Path(str(cfg.get("bag", "")))
+    # The runs differ in their settings by design (one row each), so their configurations are listed, not refused.
+    held = provenance_summary([RunRow(name, r, args.runs / name) for name, r in reports.items()])
     lines = [f"# Continual adaptation over a building: {bag.parent.name}", "",
-             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`; "
-             f"code {commit}.", ""]
+             f"Walk `{shown(cfg.get('bag'))}`, tested on `{shown(cfg.get('test_bag')) or 'its second walk'}`.", "",
+             held.strip(), ""]
     if args.command:
         lines += ["Made with:", "", f"    {args.command}", ""]
     head = [s.upper() for s in strategies] + [f"source {s.upper()}" for s in strategies]

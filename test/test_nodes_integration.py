@@ -155,6 +155,12 @@ def test_with_deploy_never_the_segmentation_node_keeps_the_source_model(tmp_path
     run, rec, stdout = run_graph_sh(tmp_path, sim_bag, params, timeout=600)
     report = json.loads((run / "report.json").read_text())
     assert report["config"]["deploy"] == "never" and "mc" in report["adapted"]
+    # The graph's report carries the provenance `uda-ros adapt` writes, with the graph's own settings.
+    prov = report["provenance"]
+    assert prov["config"]["run"]["deploy"] == "never" and prov["config"]["run"]["command"] == "graph"
+    assert prov["config"]["adapt"]["strategies"] == ["pt", "mc"] and "vote_weight" in prov["config"]["map"]
+    assert prov["config"]["train"]["mc"]["epochs"] == 1 and prov["inputs"]["bag"]["sha256"]
+    assert prov["inputs"]["model"]["path"] == str(random_model) and prov["code"]
     assert (run / "trainer" / "round_000" / "mc.pt").is_file()  # trained and scored, only not deployed
     assert not recorded(rec).get("/uda/model/update"), "deploy never must publish no model"
     # The run ends as soon as the round is done: the segmentation node runs the model it is to run, the source one.

@@ -48,6 +48,7 @@ from uda_ros.models.registry import (
     SAVE_FORMATS,
     build_model,
     check_input_norm,
+    default_checkpoint_path,
     input_norm_of,
     num_outputs,
 )
@@ -59,10 +60,6 @@ _IGNORED_PREFIXES = ("aux_classifier.",)
 _WRAPPER_PREFIXES = ("model.", "net.", "module.")
 _SAMPLE = 3  # keys named in an error message
 
-
-def default_checkpoint_path() -> Path:
-    """The committed source-trained model (see weights/MODEL_CARD.md)."""
-    return Path(__file__).resolve().parent / "weights" / f"{DEFAULT_MODEL}_source.pt"
 
 
 def load_default_model(device: str | torch.device = "cpu") -> tuple[nn.Module, dict]:

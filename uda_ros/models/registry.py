@@ -16,6 +16,7 @@ names (`backbone.*`, `classifier.*`), so torchvision-style state dicts load unch
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from uda_ros.constants import NUM_CLASSES
@@ -26,6 +27,12 @@ if TYPE_CHECKING:  # torch is imported by the builders, so that `uda-ros --help`
     from torch import nn
 
 DEFAULT_MODEL = "deeplabv3_efficientnet_lite0"
+
+
+def default_checkpoint_path() -> Path:
+    """The committed source-trained model (see weights/MODEL_CARD.md); here, without torch, for what only
+    needs its path (a run's provenance)."""
+    return Path(__file__).resolve().parent / "weights" / f"{DEFAULT_MODEL}_source.pt"
 
 #: ImageNet statistics: every backbone here was pretrained with them (RGB, values in [0, 1]).
 INPUT_MEAN = (0.485, 0.456, 0.406)

@@ -214,7 +214,7 @@ def _inputs(run: AdaptRun, model_path: Path) -> dict[str, Path | None]:
 
 def expected_provenance(run: AdaptRun) -> dict[str, Any]:
     """The provenance that run_adapt(run) would record now (its commit, argv and host those of this process)."""
-    from uda_ros.models.checkpoint import default_checkpoint_path
+    from uda_ros.models.registry import default_checkpoint_path
 
     model_path = Path(run.model) if run.model else default_checkpoint_path()
     return round_provenance(run.config, run.config.strategies, settings=_settings(run), inputs=_inputs(run, model_path),

@@ -31,7 +31,8 @@ ROOMS_IN_EVALUATION = 10
 def _line(name: str, units: np.ndarray, digits: int) -> str:
     mean, se = mean_se(units)
     best = leader(units)
-    cells = [f"{m:.{digits}f}" + (f" ± {s:.{digits}f}" if np.isfinite(s) else "") for m, s in zip(mean, se, strict=True)]
+    cells = [f"{m:.{digits}f}" + (f" ± {s:.{digits}f}" if np.isfinite(s) else "")
+             for m, s in zip(mean, se, strict=True)]
     return f"| {name} | " + " | ".join(f"**{c}**" if i == best else c for i, c in enumerate(cells)) + " |"
 
 
@@ -58,7 +59,8 @@ def block(table_dir: Path, paper: str = "+6.7 %", allow_mixed: bool = False) -> 
                  else "no recorded training seed")
     lines += ["", f"Over {share} and {seed_text}, IR_GI is {rel['ir_gi']:+.1f} % against MC{quoted} and "
               f"{100 * (mean[4] / pt - 1):+.1f} % against PT, above MC in {above['ir_gi']} of {k} runs; "
-              f"IR_I {rel['ir_i']:+.1f} % ({above['ir_i']} of {k}), IR_G {rel['ir_g']:+.1f} % ({above['ir_g']} of {k}). "
+              f"IR_I {rel['ir_i']:+.1f} % ({above['ir_i']} of {k}), "
+              f"IR_G {rel['ir_g']:+.1f} % ({above['ir_g']} of {k}). "
               f"MC is {100 * (mc / pt - 1):+.1f} % against PT. Cells: mean ± standard error; bold only where the lead "
               "over the runner-up exceeds the standard error of their paired difference.", "",
               provenance_summary(runs).strip()]

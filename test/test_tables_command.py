@@ -35,7 +35,9 @@ def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
     assert [c.rsplit("/", 1)[1] for c in tables] == ["same_5cm", "pseudo_labels_5cm", "cross_5cm"]
     assert tables[0].count("/report.json") == 0 and tables[0].count("target_seed") == rooms * trains
     assert "--sections pseudo_labels" in tables[1] and tables[1].count("train_seed0/") == rooms
-    assert sum("building_table.py" in c for c in commands) == len(seeds.BUILDING_EVAL_SEEDS)
+    # one table a building, and their summary (mean ± standard error over the buildings)
+    assert sum("building_table.py" in c for c in commands) == len(seeds.BUILDING_EVAL_SEEDS) + 1
+    assert commands[-1].count("runs/published/building/") == len(seeds.BUILDING_EVAL_SEEDS)
 
 
 def test_one_table_a_held_lock_and_bad_choices_are_one_line_and_exit_2(tmp_path, capsys):

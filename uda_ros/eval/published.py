@@ -149,6 +149,10 @@ class Plan:
             steps.append(Step(f"building {seed}: table", (
                 "python", str(paths.root / "scripts" / "building_table.py"), str(runs),
                 "--out", str(paths.out / "building" / str(seed))), "table"))
+        steps.append(Step("buildings: summary", (
+            "python", str(paths.root / "scripts" / "building_table.py"),
+            *(str(paths.runs / "building" / str(seed)) for seed in b.buildings),
+            "--out", str(paths.out / "building")), "table"))
         return steps
 
 

@@ -74,3 +74,22 @@ def test_a_graph_run_is_current_for_this_code_these_bags_and_this_command(tmp_pa
     assert not graph_current(Step("graph", (*step.argv, "--replay", "0"), "graph", run))
     (bag / "metadata.yaml").write_text("another walk")
     assert not graph_current(step)
+
+
+def test_steps_run_in_order_and_a_second_invocation_keeps_the_runs(tmp_path, monkeypatch, capfd):
+    from uda_ros.constants import TOPIC_SEMANTIC_GT
+    from uda_ros.eval import published
+
+    bag, run = tmp_path / "bag", tmp_path / "run"
+    plan = [Step("bag", ("uda-ros", "sim", "--domain", "target", "--seed", str(seeds.TARGET_DEV_SEEDS[0]), "--frames",
+                         "8", "--size", "160x120", "--out", str(bag), "--keep-current"), "sim"),
+            Step("run", ("uda-ros", "adapt", str(bag), "--labels-topic", TOPIC_SEMANTIC_GT, "--strategies", "pt",
+                         "--out", str(run), "--keep-current"), "adapt", run)]
+    monkeypatch.setattr(published.Plan, "steps", lambda self, paths, tables: plan)
+    assert main(["tables", "--tables", "same", "--lock", str(tmp_path / "lock")]) == 0
+    out = capfd.readouterr().out
+    assert "[tables] 1/2 bag" in out and "[tables] 2/2 run" in out and "[tables] done" in out
+    written = (run / "report.json").stat().st_mtime_ns
+    assert main(["tables", "--tables", "same"]) == 0
+    assert "its report records this code, configuration and inputs" in capfd.readouterr().out
+    assert (run / "report.json").stat().st_mtime_ns == written

@@ -39,6 +39,7 @@ def _git(repo, *args):
 def test_git_state_reports_commit_and_dirty_tree(tmp_path):
     repo = tmp_path / "repo"
     (repo / "uda_ros").mkdir(parents=True)
+    (repo / "uda_ros" / "__init__.py").write_text("")
     (repo / "uda_ros" / "a.py").write_text("x = 1\n")
     _git(repo, "init", "-q")
     _git(repo, "add", ".")
@@ -51,6 +52,9 @@ def test_git_state_reports_commit_and_dirty_tree(tmp_path):
     (repo / "uda_ros" / "new.py").write_text("")  # untracked code would be imported
     assert provenance.git_state(repo) == (commit, True)
     assert provenance.git_state(tmp_path / "elsewhere") == (None, None)  # not a checkout: no commit, not a guess
+    installed = repo / ".venv" / "site-packages"  # a package inside some repository that does not track it
+    installed.mkdir(parents=True)
+    assert provenance.git_state(installed) == (None, None)
 
 
 def test_code_fingerprint_changes_when_a_file_changes(tmp_path):

@@ -61,7 +61,9 @@ def git_state(root: Path) -> tuple[str | None, bool | None]:
     package) or git is missing. Dirty: a tracked file differs from the commit, or an untracked file that git
     does not ignore lies in the package or config/ (it may be imported or read)."""
     commit = _git(root, "rev-parse", "HEAD")
-    if commit is None:
+    # Only a checkout of this package names its code: a package installed inside some other repository
+    # (a venv in a checkout's ignored .venv/) is not at that repository's top, or not tracked there.
+    if commit is None or not _git(root, "ls-files", "--", "uda_ros/__init__.py"):
         return None, None
     status = _git(root, "status", "--porcelain", "--untracked-files=all", "--", "uda_ros", "config", "setup.py",
                   "setup.cfg")

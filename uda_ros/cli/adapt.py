@@ -9,7 +9,7 @@ from pathlib import Path
 from uda_ros.constants import LOSSES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.mapping.config import MC_FILL_MODES
-from uda_ros.pipeline.config import DEVICES, SEGMENTERS, AdaptConfig
+from uda_ros.pipeline.config import DEVICES, PSEUDO_WEIGHTS, SEGMENTERS, AdaptConfig
 
 D = AdaptConfig()  # the defaults of every method flag
 
@@ -51,6 +51,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mc-fill", choices=MC_FILL_MODES, default=D.mc_fill,
                    help="Y^MC pixels without a map hit: nearest (the class of the nearest pixel with a hit, as the "
                         f"paper's reference renderer) or none (left 0, no information); default {D.mc_fill}")
+    p.add_argument("--pseudo-weight", choices=PSEUDO_WEIGHTS, default=D.pseudo_weight,
+                   help="fine-tuning on doubtful pseudo-label pixels: none (every pixel counts, the paper) or "
+                        "confidence (pixels whose map confidence is below --pseudo-threshold are ignored); "
+                        f"default {D.pseudo_weight}")
+    p.add_argument("--pseudo-threshold", type=float, default=D.pseudo_threshold, metavar="T",
+                   help="with --pseudo-weight confidence: the confidence (0..1) a pixel needs "
+                        f"(default {D.pseudo_threshold:g})")
     p.add_argument("--device", choices=DEVICES, default=D.device)
     p.add_argument("--train-workers", type=int, default=D.train_workers, metavar="N",
                    help="processes fine-tuning strategies side by side (default 0: one per strategy up to one "
@@ -77,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         voxel_size=args.voxel_size, strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, epochs=args.epochs, device=args.device,
         seed=args.seed, freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers,
-        mc_fill=args.mc_fill, loss=args.loss)
+        mc_fill=args.mc_fill, loss=args.loss, pseudo_weight=args.pseudo_weight,
+        pseudo_threshold=args.pseudo_threshold)
     adapt_run = AdaptRun(
         bag=args.bag, out=args.out, config=config, test_bag=args.test_bag, labels_topic=args.labels_topic,
         model=args.model, input_norm=args.input_norm, save_models=args.save_models or args.save_format is not None,

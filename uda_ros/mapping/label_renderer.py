@@ -9,6 +9,11 @@ with the largest summed weight wins. No hit, or no voted voxel with evidence, is
 a map hit: with fill "nearest" (the default, as the paper's reference renderer makes Y^MC dense)
 it takes the class of the nearest pixel that has one; with fill "none" it stays 0.
 
+Beside the label, each pixel gets a confidence (RenderResult.confidence, uint8, 0 = none .. 255 =
+certain): the trilinear weights of the voting voxels that agree with the pixel's label, times their
+vote margin (mapping/voxel_confidence.py), over the weights of all voting voxels; so disagreeing
+neighbours lower it too. Filled pixels take their source pixel's value; pixels without any, 0.
+
 Only the allocated blocks in the view frustum are passed to the ray cast (they seed Open3D's
 coarse depth-range map), after SemanticTSDF.ensure_range_fragments has sized Open3D's buffer for
 them (an Open3D 0.20 bug otherwise corrupts memory; see docs/MAPPING.md).
@@ -26,31 +31,41 @@ import open3d.core as o3c
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.mapping.config import RenderConfig
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF, rigid_inverse, valid_pose
+from uda_ros.mapping.voxel_confidence import vote_margin
 
 
 @dataclass
 class RenderResult:
     """labels (H, W) uint8 NYU40 ids (0 = no information); depth (H, W) float32 metres (0 = no hit);
-    hit (H, W) bool: the label came from a real map hit (not from the fill)."""
+    hit (H, W) bool: the label came from a real map hit (not from the fill); confidence (H, W) uint8
+    0 = none .. 255 = certain, filled like labels (None: the renderer gives none, ReferenceRenderer)."""
 
     labels: np.ndarray
     depth: np.ndarray
     hit: np.ndarray
+    confidence: np.ndarray | None = None
 
     @classmethod
     def empty(cls, intrinsics: CameraIntrinsics) -> RenderResult:
         shape = (intrinsics.height, intrinsics.width)
-        return cls(np.zeros(shape, np.uint8), np.zeros(shape, np.float32), np.zeros(shape, bool))
+        return cls(np.zeros(shape, np.uint8), np.zeros(shape, np.float32), np.zeros(shape, bool),
+                   np.zeros(shape, np.uint8))
 
     @classmethod
-    def from_hits(cls, labels: np.ndarray, depth: np.ndarray, fill: str) -> RenderResult:
-        """labels with 0 where there is no hit, filled as `fill` (RenderConfig.fill) asks."""
+    def from_hits(cls, labels: np.ndarray, depth: np.ndarray, fill: str,
+                  confidence: np.ndarray | None = None) -> RenderResult:
+        """labels with 0 where there is no hit (and their confidence), filled as `fill` (RenderConfig.fill) asks."""
         hit = labels > 0
-        return cls(fill_nearest(labels, hit) if fill == "nearest" else labels, depth, hit)
+        if fill == "nearest":
+            source = nearest_hit(hit)
+            if source is not None:
+                labels = labels[hit][source]
+                confidence = None if confidence is None else confidence[hit][source]
+        return cls(labels, depth, hit, confidence)
 
 
-def fill_nearest(labels: np.ndarray, hit: np.ndarray) -> np.ndarray:
-    """Every pixel outside `hit` takes the label of its nearest pixel inside it (no hit at all: unchanged).
+def nearest_hit(hit: np.ndarray) -> np.ndarray | None:
+    """(H, W) index into image[hit] of each pixel's nearest pixel inside `hit` (None: all or no pixels hit).
 
     OpenCV's 5x5 chamfer distance transform with pixel labels (0.5 ms at 320x240, against 3 ms for
     scipy's exact Euclidean one); it numbers the seed pixels in raster order, so label k is the k-th
@@ -58,10 +73,25 @@ def fill_nearest(labels: np.ndarray, hit: np.ndarray) -> np.ndarray:
     other one.
     """
     if hit.all() or not hit.any():
-        return labels
+        return None
     _, nearest = cv2.distanceTransformWithLabels((~hit).astype(np.uint8), cv2.DIST_L2, 5,
                                                  labelType=cv2.DIST_LABEL_PIXEL)
-    return labels[hit][nearest - 1]
+    return nearest - 1
+
+
+def fill_nearest(labels: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    """Every pixel outside `hit` takes the label of its nearest pixel inside it (no hit at all: unchanged)."""
+    source = nearest_hit(hit)
+    return labels if source is None else labels[hit][source]
+
+
+def agreeing_confidence(lab: np.ndarray, weights: np.ndarray, winner: np.ndarray, margin: np.ndarray) -> np.ndarray:
+    """(N,) uint8 pixel confidence from (8, N) voting labels (0 = no vote), weights and voxel vote margins
+    (uint8): the margin-weighted share of the vote that agrees with the pixel's label `winner`."""
+    w = weights.astype(np.float32) * (lab > 0)
+    total = w.sum(0)
+    agree = (w * (lab == winner)) * margin
+    return np.rint(agree.sum(0) / np.maximum(total, np.float32(1e-12))).astype(np.uint8)
 
 
 def trilinear_vote(labels: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -118,6 +148,15 @@ class LabelRenderer:
     def __init__(self, tsdf: SemanticTSDF, cfg: RenderConfig = RenderConfig()) -> None:
         self.tsdf = tsdf
         self.cfg = cfg
+        self._margin: np.ndarray | None = None
+        self._margin_for: tuple[int, int] | None = None
+
+    def voxel_margin(self) -> np.ndarray:
+        """vote_margin of the map, recomputed only when the map has changed since the last call."""
+        version = (self.tsdf.frames_integrated, self.tsdf.grid_generation)
+        if self._margin is None or version != self._margin_for:
+            self._margin, self._margin_for = vote_margin(self.tsdf), version
+        return self._margin
 
     def _frustum_blocks(self, intrinsics: CameraIntrinsics, extrinsic: np.ndarray) -> np.ndarray:
         """Allocated blocks whose bounding sphere meets the view frustum (near 0, far depth_max)."""
@@ -164,8 +203,13 @@ class LabelRenderer:
         )
         depth = out["depth"].numpy()[..., 0]
         # index/interp_ratio are 0 where Open3D found no neighbour, so such entries get no weight.
-        neighbours = np.ascontiguousarray(self.tsdf.voxel_labels()[out["index"].numpy()].reshape(-1, 8).T)
-        labels = vote_neighbour_major(neighbours, out["interp_ratio"].numpy().reshape(-1, 8).T)
-        labels = labels.reshape(intrinsics.height, intrinsics.width)
+        index = out["index"].numpy().reshape(-1, 8).T
+        weights = out["interp_ratio"].numpy().reshape(-1, 8).T
+        neighbours = np.ascontiguousarray(self.tsdf.voxel_labels()[index])
+        labels = vote_neighbour_major(neighbours, weights)  # leaves neighbours 0 where they did not vote
+        confidence = agreeing_confidence(neighbours, weights, labels, self.voxel_margin()[index])
+        shape = (intrinsics.height, intrinsics.width)
+        labels, confidence = labels.reshape(shape), confidence.reshape(shape)
         labels[depth <= 0] = 0
-        return RenderResult.from_hits(labels, np.ascontiguousarray(depth), self.cfg.fill)
+        confidence[labels == 0] = 0
+        return RenderResult.from_hits(labels, np.ascontiguousarray(depth), self.cfg.fill, confidence)

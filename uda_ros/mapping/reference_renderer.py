@@ -13,6 +13,8 @@ The mesh and its ray-casting scene are rebuilt lazily when the map has integrate
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import open3d as o3d
 import open3d.core as o3c
@@ -52,7 +54,7 @@ class ReferenceRenderer:
         if (self.tsdf.frames_integrated, self.tsdf.grid_generation) != self._built_for:
             self.build()
         if not valid_pose(pose) or self._scene is None:
-            return RenderResult.empty(intrinsics)
+            return replace(RenderResult.empty(intrinsics), confidence=None)  # this renderer gives none
         s = self.STRIDE
         us = np.arange(0, intrinsics.width, s, dtype=np.float64)
         vs = np.arange(0, intrinsics.height, s, dtype=np.float64)

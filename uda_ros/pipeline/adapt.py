@@ -169,6 +169,7 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
         data.label_sets["pt"].append(y_stars[i])
         data.label_sets["mc"].append(y_mc)
         data.hits.append(rendered.hit)
+        data.confidence.append(rendered.confidence)
         clock.add("render", t0)
         t0 = time.perf_counter()
         for name, refine in refiners.items():

@@ -22,6 +22,9 @@ TRAINING_LABELS: dict[str, tuple[str, ...]] = {"mc": ("mc",), "ir_g": ("ir_g",),
 #: Refined label sets and the prompting strategy that makes each.
 REFINED_SETS = {"ir_g": "grid", "ir_i": "informed"}
 SEGMENTERS = ("geometric", "sam", "oracle")
+#: How fine-tuning treats doubtful pseudo-label pixels: "none" trusts every pixel (the paper), "confidence"
+#: ignores those whose map confidence (RenderResult.confidence) is below AdaptConfig.pseudo_threshold.
+PSEUDO_WEIGHTS = ("none", "confidence")
 DEVICES = ("cpu", "cuda")
 
 
@@ -71,6 +74,10 @@ class AdaptConfig:
     #: Without a test sequence: the first adapt_fraction of the frames adapt, the rest test.
     adapt_fraction: float = 0.8
     figure_rows: int = 4
+    #: PSEUDO_WEIGHTS; "none" until fine-tuning on development rooms says otherwise (docs/ADAPTATION.md).
+    pseudo_weight: str = "none"
+    #: With pseudo_weight "confidence": pixels whose confidence is below this share of 255 are ignored.
+    pseudo_threshold: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "strategies", tuple(self.strategies))
@@ -91,6 +98,9 @@ class AdaptConfig:
             f"segmenter: unknown {self.segmenter!r} (choose from {', '.join(SEGMENTERS)})":
                 self.segmenter in SEGMENTERS,
             f"device must be cpu or cuda, got {self.device!r}": self.device in DEVICES,
+            f"pseudo weight: unknown {self.pseudo_weight!r} (choose from {', '.join(PSEUDO_WEIGHTS)})":
+                self.pseudo_weight in PSEUDO_WEIGHTS,
+            f"pseudo threshold must be in [0, 1], got {self.pseudo_threshold}": 0 <= self.pseudo_threshold <= 1,
         })
 
     def to_dict(self) -> dict[str, Any]:

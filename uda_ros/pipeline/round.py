@@ -21,6 +21,7 @@ from tqdm import tqdm
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.stages import (
     Evaluation,
+    confident_labels,
     evaluate_models,
     hit_fraction,
     instance_purity,
@@ -42,6 +43,8 @@ class RoundData:
     instances: list[np.ndarray | None] = field(default_factory=list)
     #: Y^MC hit mask per frame (True = a real map hit, not the fill), None where unknown.
     hits: list[np.ndarray | None] = field(default_factory=list)
+    #: Map confidence per frame (uint8, RenderResult.confidence), for AdaptConfig.pseudo_weight "confidence".
+    confidence: list[np.ndarray | None] = field(default_factory=list)
     #: Y^IR made with ground-truth instance masks (an upper bound, labelled as an oracle), or empty.
     oracle_sets: dict[str, list[np.ndarray]] = field(default_factory=dict)
     #: Labelled source-domain (rgb, ground truth) pairs every strategy also trains on (train/rehearsal.py).
@@ -116,7 +119,13 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
             log(f"{s} already trained, loading {checkpoints[s]}")
             models[s], _ = load_checkpoint(checkpoints[s], model_name, device=cfg.device)
             todo.remove(s)
-    trained = finetune_strategies(source_model, data.images, data.label_sets, todo, cfg, workers=cfg.train_workers,
+    train_sets = data.label_sets
+    if cfg.pseudo_weight == "confidence" and todo:
+        if len(data.confidence) != len(data.images):
+            raise ValueError(f"pseudo_weight confidence: {len(data.confidence)} confidence images for "
+                             f"{len(data.images)} keyframes")
+        train_sets = confident_labels(data.label_sets, data.confidence, cfg.pseudo_threshold)
+    trained = finetune_strategies(source_model, data.images, train_sets, todo, cfg, workers=cfg.train_workers,
                                   log=log, on_batch=on_batch, checkpoint_dir=checkpoint_dir, progress=progress,
                                   start_models=start_models, rehearsal=data.rehearsal)
     models.update(trained)

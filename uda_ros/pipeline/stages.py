@@ -67,6 +67,22 @@ def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndar
     return LabeledImages([x for x, _ in pairs], [y for _, y in pairs], train_transform(input_norm=input_norm))
 
 
+def confident_labels(label_sets: Mapping[str, list[np.ndarray]], confidence: Sequence[np.ndarray | None],
+                     threshold: float) -> dict[str, list[np.ndarray]]:
+    """The pseudo-label sets with 0 (ignored by the loss) where the frame's map confidence is below
+    threshold * 255; Y* ("pt") is the network's own and stays as it is. A frame without a confidence image
+    of its size is an error: weighting some frames and not others would be a silent mix."""
+    keep = []
+    for i, conf in enumerate(confidence):
+        shape = next(iter(label_sets.values()))[i].shape
+        if conf is None or conf.shape != shape:
+            raise ValueError(f"pseudo_weight confidence: keyframe {i} has no confidence image of size {shape}")
+        keep.append(conf >= np.float32(threshold) * 255)
+    return {name: labels if name == "pt" else [np.where(k, y, 0).astype(y.dtype)
+                                               for y, k in zip(labels, keep, strict=True)]
+            for name, labels in label_sets.items()}
+
+
 def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
              cfg: AdaptConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print,
              on_batch=None, rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()):

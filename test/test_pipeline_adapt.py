@@ -45,11 +45,28 @@ def test_all_strategies_write_every_contract_key(tmp_path):
     report = json.loads((run / "report.json").read_text())
     assert list(report["adapted"]) == list(STRATEGIES)
     assert set(report["pseudo_labels"]) == {"pt", "mc", "ir_g", "ir_i"}
+    assert set(report["coverage"]) == {"mc_hit"}  # ir_3d only when run
     assert {"per_class", "frames", "config", "timing_s"} <= set(report)
     assert set(report["timing_s"]) >= {"segment", "integrate", "render", "refine", "train", "total"}
     assert all(0.0 <= v <= 100.0 for v in report["adapted"].values())
     for name in ("report.md", "pseudo_labels.png", "adapted.png", "miou.png"):
         assert (run / name).stat().st_size > 0
+
+
+def test_ir_3d_and_confidence_weighting_offline(tmp_path):
+    bag = tmp_path / "tiny"
+    write_sim_bag(SimConfig(domain="target", seed=102, frames=16, width=160, height=120), bag)
+    run = tmp_path / "run"
+    assert main(["adapt", str(bag), "--epochs", "1", "--strategies", "pt,mc,ir_3d", "--pseudo-weight", "confidence",
+                 "--out", str(run)]) == 0
+    report = json.loads((run / "report.json").read_text())
+    assert list(report["adapted"]) == ["pt", "mc", "ir_3d"]
+    assert set(report["pseudo_labels"]) == {"pt", "mc", "ir_3d"}
+    assert set(report["instance_purity"]) == {"pt", "mc", "ir_3d"}
+    assert 0.5 < report["coverage"]["ir_3d"] <= 1.0
+    assert report["pseudo_labels"]["ir_3d"] != report["pseudo_labels"]["mc"]  # the instances repainted Y^MC
+    assert report["config"]["pseudo_weight"] == "confidence" and report["config"]["pseudo_threshold"] == 0.5
+    assert "instances" in report["timing_s"]
 
 
 def test_bad_bag_is_one_line_and_exit_2(tmp_path, capsys):

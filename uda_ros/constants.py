@@ -63,5 +63,7 @@ TOPIC_MODEL_UPDATE = "/uda/model/update"
 FRAME_ID_MAP = "map"
 FRAME_ID_CAMERA = "camera_color_optical_frame"
 
-#: Adaptation strategies in report order (docs/CONTRACT.md section 4).
+#: Adaptation strategies in report order (docs/CONTRACT.md section 4): the paper's five, run by default.
 STRATEGIES: tuple[str, ...] = ("pt", "mc", "ir_g", "ir_i", "ir_gi")
+#: Strategies run only when asked for: IR_3D trains on Y^IR3D, the 3D instance layer's labels.
+OPTIONAL_STRATEGIES: tuple[str, ...] = ("ir_3d",)

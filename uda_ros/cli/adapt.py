@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from uda_ros.constants import LOSSES, STRATEGIES
+from uda_ros.constants import LOSSES, OPTIONAL_STRATEGIES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.mapping.config import MC_FILL_MODES
 from uda_ros.pipeline.config import DEVICES, PSEUDO_WEIGHTS, SEGMENTERS, AdaptConfig
@@ -23,7 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test-bag", type=Path, help="second sequence to test on (default: last 20%% of BAG)")
     p.add_argument("--voxel-size", type=float, default=D.voxel_size,
                    help=f"TSDF voxel size in metres (default {D.voxel_size:g})")
-    p.add_argument("--strategies", default=",".join(D.strategies), help="comma list from " + ",".join(STRATEGIES))
+    p.add_argument("--strategies", default=",".join(D.strategies),
+                   help="comma list from " + ",".join(STRATEGIES + OPTIONAL_STRATEGIES) + f" (default {','.join(D.strategies)}; ir_3d trains on the 3D instance layer's labels)")
     p.add_argument("--segmenter", choices=SEGMENTERS, default=D.segmenter,
                    help=f"promptable instance segmenter for refinement (default {D.segmenter}: no weights)")
     p.add_argument("--sam-checkpoint", type=Path, help="Ultralytics SAM/SAM2/MobileSAM checkpoint for --segmenter sam")

@@ -424,16 +424,20 @@ class SemanticTSDF:
         triangles = mesh.triangle.indices.numpy().astype(np.int64)
         if len(triangles) == 0:
             return empty
-        res = self.cfg.block_resolution
-        voxel = np.round(vertices / self.cfg.voxel_size).astype(np.int64)
-        block = np.floor_divide(voxel, res)
-        local = voxel - block * res
-        buf, found = self._vbg.hashmap().find(o3c.Tensor(block.astype(np.int32)))
-        buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
-        flat = buf * res**3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0]
+        flat, found = self.voxel_rows(np.round(vertices / self.cfg.voxel_size).astype(np.int64))
         labels = np.zeros(len(vertices), np.uint8)
         labels[found] = self.voxel_labels()[flat[found]]
         return vertices, triangles, labels
+
+    def voxel_rows(self, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of the per-voxel arrays (evidence(), voxel_labels()) of (N, 3) integer voxel coordinates
+        (voxel (i, j, k) sits at (i, j, k) * voxel_size), and whether each voxel's block is allocated."""
+        res = self.cfg.block_resolution
+        block = np.floor_divide(voxels, res)
+        local = voxels - block * res
+        buf, found = self._vbg.hashmap().find(o3c.Tensor(np.ascontiguousarray(block, dtype=np.int32)))
+        buf, found = buf.numpy().astype(np.int64), found.numpy().astype(bool)
+        return buf * res**3 + (local[:, 2] * res + local[:, 1]) * res + local[:, 0], found
 
     def save(self, path: str | Path) -> Path:
         """Write the allocated blocks and the config to one .npz file, atomically."""

@@ -2,7 +2,9 @@
 
 Pass 1 streams the adapt frames: the network (or a label topic) gives Y*, which is fused with
 depth and pose into the semantic TSDF. Pass 2 streams them again: Y^MC is rendered from the
-finished map at each pose and refined into Y^IR. Then one copy of the source model is fine-tuned
+finished map at each pose and refined into Y^IR; with ir_3d, each frame's informed masks are lifted
+into the 3D instance layer through the rendered depth, and once every frame is lifted each frame's
+masks are painted with their instances' classes (Y^IR3D). Then one copy of the source model is fine-tuned
 per strategy and every model is evaluated on the test frames (pipeline/round.py, as the node graph's
 trainer does).
 """
@@ -26,7 +28,7 @@ from uda_ros.io.split import adapt_count
 from uda_ros.io.topics import BagTopics
 from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig, label_sets_needed
 from uda_ros.pipeline.round import RoundData, run_round
-from uda_ros.pipeline.stages import make_refiners
+from uda_ros.pipeline.stages import build_segmenter, instance_masker, make_refiners
 
 
 @dataclass
@@ -75,6 +77,7 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
     import torch
 
     from uda_ros.mapping.config import MapConfig
+    from uda_ros.mapping.instance_layer import InstanceConfig, InstanceLayer, InstanceMemoryError
     from uda_ros.mapping.label_renderer import LabelRenderer
     from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF, valid_pose
     from uda_ros.models.checkpoint import check_reference_format, default_checkpoint_path, load_checkpoint
@@ -153,8 +156,14 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
 
     # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR. A frame without a
     # valid pose has no view of the map, so no Y^MC: it is neither trained on nor scored (for no set).
-    refiners = make_refiners(label_sets_needed(cfg.strategies), cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint,
-                             device=cfg.device, refine=cfg.refine)
+    refined = label_sets_needed(cfg.strategies)
+    instances = "ir_3d" in cfg.strategies
+    seg = (build_segmenter(cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint, device=cfg.device)
+           if refined or instances else None)
+    refiners = make_refiners(refined, cfg.segmenter, refine=cfg.refine, seg=seg)
+    layer = InstanceLayer(InstanceConfig(voxel_size=cfg.voxel_size)) if instances else None
+    masker = instance_masker(seg, cfg.refine) if instances else None
+    lifted: list[tuple[np.ndarray, np.ndarray]] = []  # (mask image, instance of each mask) per posed frame
     oracles = (make_refiners(list(REFINED_SETS), "oracle", refine=cfg.refine)
                if reader.has_instance_gt and reader.has_semantic_gt and cfg.segmenter != "oracle" else {})
     renderer = LabelRenderer(tsdf, cfg.render)
@@ -175,11 +184,29 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
         for name, refine in refiners.items():
             data.label_sets[name].append(refine(frame, y_mc))
         clock.add("refine", t0)
+        if layer is not None:
+            t0 = time.perf_counter()
+            masks = masker(frame, y_mc)
+            try:
+                lifted.append((masks, layer.lift(masks, rendered.depth, frame.intrinsics, frame.pose)))
+            except InstanceMemoryError as exc:
+                raise InputError(f"{run.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
+            clock.add("instances", t0)
         for name, refine in oracles.items():
             data.oracle_sets[name].append(refine(frame, y_mc))
         data.images.append(frame.rgb)
         data.gts.append(frame.semantic_gt)
         data.instances.append(frame.instance_gt)
+
+    if layer is not None:
+        t0 = time.perf_counter()
+        classes = layer.instance_classes(tsdf)
+        data.label_sets["ir_3d"] = []
+        for (masks, ids), y_mc in zip(lifted, data.label_sets["mc"], strict=True):
+            y_3d, painted = layer.paint(masks, ids, classes, y_mc)
+            data.label_sets["ir_3d"].append(y_3d)
+            data.instance_hits.append(painted)
+        clock.add("instances", t0)
 
     outcome = run_round(data, ((f.rgb, f.semantic_gt) for f in _take(test_reader, test_idx, "evaluate")),
                         len(test_idx), source_model, cfg, frames={"adapt": len(adapt_idx), "integrated": integrated},

@@ -11,14 +11,14 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from uda_ros.constants import LOSSES, STRATEGIES
+from uda_ros.constants import LOSSES, OPTIONAL_STRATEGIES, STRATEGIES
 from uda_ros.errors import InputError, check_all
 from uda_ros.mapping.config import MC_FILL_MODES, MapConfig, RenderConfig
 from uda_ros.refine.refine import RefineConfig
 
 #: Which pseudo-label sets each strategy trains on (pt trains on nothing).
 TRAINING_LABELS: dict[str, tuple[str, ...]] = {"mc": ("mc",), "ir_g": ("ir_g",), "ir_i": ("ir_i",),
-                                                "ir_gi": ("ir_g", "ir_i")}
+                                                "ir_gi": ("ir_g", "ir_i"), "ir_3d": ("ir_3d",)}
 #: Refined label sets and the prompting strategy that makes each.
 REFINED_SETS = {"ir_g": "grid", "ir_i": "informed"}
 SEGMENTERS = ("geometric", "sam", "oracle")
@@ -81,9 +81,10 @@ class AdaptConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "strategies", tuple(self.strategies))
-        unknown = [s for s in self.strategies if s not in STRATEGIES]
+        known = STRATEGIES + OPTIONAL_STRATEGIES
+        unknown = [s for s in self.strategies if s not in known]
         if unknown or not self.strategies:
-            raise InputError(f"strategies: unknown or empty '{','.join(unknown)}' (choose from {','.join(STRATEGIES)})")
+            raise InputError(f"strategies: unknown or empty '{','.join(unknown)}' (choose from {','.join(known)})")
         if self.strategy not in STRATEGIES or self.strategy == "pt":
             raise InputError(f"strategy: {self.strategy!r} cannot be deployed (choose from mc, ir_g, ir_i, ir_gi)")
         check_all({

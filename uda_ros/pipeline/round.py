@@ -36,13 +36,15 @@ class RoundData:
     neither trained on nor scored, so it is not here)."""
 
     images: list[np.ndarray]
-    #: "pt" (Y*), "mc" (Y^MC), "ir_g", "ir_i" (Y^IR): one label image per entry of images.
+    #: "pt" (Y*), "mc" (Y^MC), "ir_g", "ir_i" (Y^IR), "ir_3d" (Y^IR3D): one label image per entry of images.
     label_sets: dict[str, list[np.ndarray]]
     gts: list[np.ndarray | None]
     #: Instance ground truth per frame (for instance purity), or empty.
     instances: list[np.ndarray | None] = field(default_factory=list)
     #: Y^MC hit mask per frame (True = a real map hit, not the fill), None where unknown.
     hits: list[np.ndarray | None] = field(default_factory=list)
+    #: Pixels of each frame that a 3D instance painted in Y^IR3D (with ir_3d only).
+    instance_hits: list[np.ndarray] = field(default_factory=list)
     #: Map confidence per frame (uint8, RenderResult.confidence), for AdaptConfig.pseudo_weight "confidence".
     confidence: list[np.ndarray | None] = field(default_factory=list)
     #: Y^IR made with ground-truth instance masks (an upper bound, labelled as an oracle), or empty.
@@ -150,6 +152,8 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
     known = [(h, g) for h, g in zip(data.hits, data.gts, strict=True) if h is not None] if data.hits else []
     if known:
         report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in known], [g for _, g in known])}
+    if data.instance_hits:
+        report.setdefault("coverage", {})["ir_3d"] = hit_fraction(data.instance_hits, data.gts)
     report["config"] = {**config, "strategies": strategies}
     timing["total"] = time.perf_counter() - started
     report["timing_s"] = {k: round(v, 2) for k, v in {**(stage_timing or {}), **timing}.items()}

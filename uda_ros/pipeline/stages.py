@@ -22,22 +22,32 @@ from uda_ros.refine.refine import RefineConfig
 RefineFn = Callable[[Frame, np.ndarray], np.ndarray]
 
 
+def build_segmenter(segmenter: str = "geometric", *, sam_checkpoint: Path | None = None, device: str = "cpu",
+                    segmenter_options: Mapping[str, object] | None = None):
+    """The promptable segmenter `segmenter`; segmenter_options go to its constructor (e.g. GeometricConfig fields)."""
+    from uda_ros.refine.segmenters import make_segmenter
+
+    kwargs = {"checkpoint": sam_checkpoint, "device": device} if segmenter == "sam" else {}
+    kwargs.update(segmenter_options or {})
+    return make_segmenter(segmenter, **kwargs)
+
+
 def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_checkpoint: Path | None = None,
                   device: str = "cpu", refine: RefineConfig = RefineConfig(),
-                  segmenter_options: Mapping[str, object] | None = None) -> dict[str, RefineFn]:
+                  segmenter_options: Mapping[str, object] | None = None, seg=None) -> dict[str, RefineFn]:
     """{"ir_g": fn(frame, y_mc) -> Y^IR, "ir_i": ...} for the requested refined label sets.
 
-    segmenter_options go to the segmenter's constructor (e.g. GeometricConfig fields).
+    segmenter_options go to the segmenter's constructor (e.g. GeometricConfig fields); seg: a segmenter
+    built already (build_segmenter), shared with the instance layer's masks (instance_masker).
     """
     sets = [s for s in sets if s in REFINED_SETS]
     if not sets:
         return {}
     from uda_ros.refine.refine import refine_grid, refine_informed
-    from uda_ros.refine.segmenters import make_segmenter
 
-    kwargs = {"checkpoint": sam_checkpoint, "device": device} if segmenter == "sam" else {}
-    kwargs.update(segmenter_options or {})
-    seg = make_segmenter(segmenter, **kwargs)
+    if seg is None:
+        seg = build_segmenter(segmenter, sam_checkpoint=sam_checkpoint, device=device,
+                              segmenter_options=segmenter_options)
     fns = {"grid": refine_grid, "informed": refine_informed}
 
     def bind(fn) -> RefineFn:
@@ -45,6 +55,16 @@ def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_chec
                                       intrinsics=frame.intrinsics, instance_gt=frame.instance_gt)
 
     return {n: bind(fns[REFINED_SETS[n]]) for n in sets}
+
+
+def instance_masker(seg, refine: RefineConfig = RefineConfig()) -> Callable[[Frame, np.ndarray], np.ndarray]:
+    """fn(frame, y_mc) -> (H, W) uint16 image of the informed prompts' disjoint masks (k = mask k, 0 = none):
+    the masks IR_I paints, which the 3D instance layer lifts (mapping/instance_layer.py)."""
+    from uda_ros.mapping.instance_layer import mask_image
+    from uda_ros.refine.refine import informed_masks
+
+    return lambda frame, y_mc: mask_image(informed_masks(frame.rgb, y_mc, seg, refine, depth=frame.depth,
+                                                         intrinsics=frame.intrinsics, instance_gt=frame.instance_gt))
 
 
 def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
@@ -232,7 +252,7 @@ def write_run_report(out: Path, report: dict, *, images: list[np.ndarray], label
 
 
 def _pseudo_label_rows(images, label_sets, gts, n_rows: int) -> list[dict[str, np.ndarray]]:
-    titles = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
+    titles = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed", "ir_3d": "Y^IR3D"}
     step = max(1, len(images) // n_rows)
     rows = []
     for i in range(0, len(images), step)[:n_rows]:

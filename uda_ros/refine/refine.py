@@ -136,8 +136,19 @@ def refine_informed(
     **frame_kw,
 ) -> np.ndarray:
     """Y^IR with one box + point prompt per Y^MC component larger than cfg.min_area_frac of the image."""
+    masks = informed_masks(rgb, y_mc, segmenter, cfg, **frame_kw)
+    return refine_labels(y_mc, masks, order="given", min_majority=cfg.min_majority, min_labelled=cfg.min_labelled)
+
+
+def informed_masks(
+    rgb: np.ndarray,
+    y_mc: np.ndarray,
+    segmenter: PromptableSegmenter,
+    cfg: RefineConfig = RefineConfig(),
+    **frame_kw,
+) -> np.ndarray:
+    """(N, H, W) disjoint masks of the informed prompts (one per Y^MC component), as refine_informed paints them."""
     prompts = informed_prompts(y_mc, cfg.min_area_frac)
     if len(prompts) == 0:
-        return np.asarray(y_mc).copy()
-    masks = disjoint_masks(segmenter.segment(rgb, prompts, **frame_kw), prompts)
-    return refine_labels(y_mc, masks, order="given", min_majority=cfg.min_majority, min_labelled=cfg.min_labelled)
+        return np.zeros((0, *np.shape(y_mc)), bool)
+    return disjoint_masks(segmenter.segment(rgb, prompts, **frame_kw), prompts)

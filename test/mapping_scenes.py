@@ -65,8 +65,8 @@ class SyntheticRoom:
         # geometry id -> class; RaycastingScene reports INVALID_ID (2**32 - 1) for a miss.
         self._class_of_geometry = np.array(classes + [0], dtype=np.uint8)
 
-    def render(self, intrinsics: CameraIntrinsics, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(depth (H, W) float32 metres along the optical axis, 0 = miss; labels (H, W) uint8)."""
+    def render_boxes(self, intrinsics: CameraIntrinsics, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(depth (H, W) float32 metres along the optical axis, 0 = miss; index of the box each pixel sees, -1 = none)."""
         w, h = intrinsics.width, intrinsics.height
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         dirs_cam = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones_like(u)], -1)
@@ -76,9 +76,12 @@ class SyntheticRoom:
         t = hit["t_hit"].numpy().reshape(h, w)
         gid = hit["geometry_ids"].numpy().astype(np.int64).reshape(h, w)
         miss = ~np.isfinite(t)
-        depth = np.where(miss, 0.0, t).astype(np.float32)
-        labels = self._class_of_geometry[np.where(miss, len(self.boxes), gid)]
-        return depth, labels
+        return np.where(miss, 0.0, t).astype(np.float32), np.where(miss, -1, gid)
+
+    def render(self, intrinsics: CameraIntrinsics, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(depth (H, W) float32 metres along the optical axis, 0 = miss; labels (H, W) uint8)."""
+        depth, box = self.render_boxes(intrinsics, pose)
+        return depth, self._class_of_geometry[box]  # box -1 (a miss) reads the trailing 0
 
     def trajectory(self, n: int, seed: int = 0) -> list[np.ndarray]:
         """n T_world_camera poses: a loop around the room centre, looking outwards with varying yaw and pitch."""

@@ -1,7 +1,6 @@
 """3D instance layer (mapping/instance_layer.py): matching, merging, class vote, memory cap, Y^IR3D."""
 
 import numpy as np
-import open3d as o3d
 import pytest
 from mapping_scenes import DEFAULT_INTRINSICS, Box, SyntheticRoom, look_pose
 
@@ -22,12 +21,8 @@ VIEWS = [look_pose(np.array([3.0, 0.4, 1.5]), np.pi / 2, -0.55), look_pose(np.ar
 
 def render(room: SyntheticRoom, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(depth, labels, index of the box each pixel sees, -1 = none)."""
-    depth, labels = room.render(K, pose)
-    u, v = np.meshgrid(np.arange(K.width, dtype=np.float64), np.arange(K.height, dtype=np.float64))
-    dirs = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1).reshape(-1, 3) @ pose[:3, :3].T
-    rays = np.concatenate([np.broadcast_to(pose[:3, 3], dirs.shape), dirs], 1).astype(np.float32)
-    gid = room.scene.cast_rays(o3d.core.Tensor(rays))["geometry_ids"].numpy().astype(np.int64).reshape(depth.shape)
-    return depth, labels, np.where(gid < len(room.boxes), gid, -1)
+    depth, box = room.render_boxes(K, pose)
+    return depth, room.render(K, pose)[1], box
 
 
 def owners_of(layer: InstanceLayer, room: SyntheticRoom, box: int) -> np.ndarray:

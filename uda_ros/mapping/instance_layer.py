@@ -155,9 +155,10 @@ class InstanceLayer:
 
     def _allocate(self, voxels: np.ndarray) -> None:
         """Allocate the blocks of these voxels that are not allocated yet, within the memory budget."""
-        block = np.unique(np.floor_divide(voxels, self.cfg.block_resolution), axis=0)
-        key = _pack(block)
-        new = ~np.isin(key, self._keys)
+        blocks = np.floor_divide(voxels, self.cfg.block_resolution)
+        key, first = np.unique(_pack(blocks), return_index=True)  # 1-D: np.unique(axis=0) is ~20x slower
+        block = blocks[first]
+        new = ~np.isin(key, self._keys, assume_unique=True)
         block, key = block[new], key[new]
         if len(key) == 0:
             return
@@ -193,10 +194,17 @@ class InstanceLayer:
             raise ValueError(f"depth {depth.shape} does not match intrinsics {intrinsics.height}x{intrinsics.width}")
         ok = keep & np.isfinite(depth) & (depth >= self.cfg.depth_min) & (depth <= self.cfg.depth_max)
         v, u = np.nonzero(ok)
-        z = depth[v, u].astype(np.float64)
-        cam = np.stack([(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z], 1)
-        world = cam @ np.asarray(pose[:3, :3], np.float64).T + np.asarray(pose[:3, 3], np.float64)
-        return v, u, np.round(world / self.cfg.voxel_size).astype(np.int64)
+        z = depth[v, u]
+        # In voxel units, float32: a room's coordinates are exact to far below a voxel.
+        scale = np.float32(1.0 / self.cfg.voxel_size)
+        x = (u.astype(np.float32) - np.float32(intrinsics.cx)) * np.float32(1.0 / intrinsics.fx) * z
+        y = (v.astype(np.float32) - np.float32(intrinsics.cy)) * np.float32(1.0 / intrinsics.fy) * z
+        rot = (np.asarray(pose[:3, :3], np.float64) * scale).astype(np.float32)
+        shift = (np.asarray(pose[:3, 3], np.float64) * scale).astype(np.float32)
+        vox = np.empty((len(z), 3), np.int64)
+        for axis in range(3):
+            vox[:, axis] = np.rint(rot[axis, 0] * x + rot[axis, 1] * y + rot[axis, 2] * z + shift[axis])
+        return v, u, vox
 
     def _owners(self, voxels: np.ndarray) -> np.ndarray:
         """Resolved instance of each voxel (0 = none)."""

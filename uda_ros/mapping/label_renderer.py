@@ -148,15 +148,16 @@ class LabelRenderer:
     def __init__(self, tsdf: SemanticTSDF, cfg: RenderConfig = RenderConfig()) -> None:
         self.tsdf = tsdf
         self.cfg = cfg
-        self._margin: np.ndarray | None = None
-        self._margin_for: tuple[int, int] | None = None
 
-    def voxel_margin(self) -> np.ndarray:
-        """vote_margin of the map, recomputed only when the map has changed since the last call."""
-        version = (self.tsdf.frames_integrated, self.tsdf.grid_generation)
-        if self._margin is None or version != self._margin_for:
-            self._margin, self._margin_for = vote_margin(self.tsdf), version
-        return self._margin
+    def neighbour_margin(self, index: np.ndarray) -> np.ndarray:
+        """vote_margin of the voxels at `index` (any shape), each distinct voxel scored once: the few
+        thousand voxels a view sees, not the whole map, which changes with every frame in the graph."""
+        seen = np.zeros(self.tsdf.voxel_labels().size, bool)
+        seen[index] = True
+        rows = np.flatnonzero(seen)
+        margin = np.zeros(seen.size, np.uint8)
+        margin[rows] = vote_margin(self.tsdf, rows)
+        return margin[index]
 
     def _frustum_blocks(self, intrinsics: CameraIntrinsics, extrinsic: np.ndarray) -> np.ndarray:
         """Allocated blocks whose bounding sphere meets the view frustum (near 0, far depth_max)."""
@@ -207,7 +208,7 @@ class LabelRenderer:
         weights = out["interp_ratio"].numpy().reshape(-1, 8).T
         neighbours = np.ascontiguousarray(self.tsdf.voxel_labels()[index])
         labels = vote_neighbour_major(neighbours, weights)  # leaves neighbours 0 where they did not vote
-        confidence = agreeing_confidence(neighbours, weights, labels, self.voxel_margin()[index])
+        confidence = agreeing_confidence(neighbours, weights, labels, self.neighbour_margin(index))
         shape = (intrinsics.height, intrinsics.width)
         labels, confidence = labels.reshape(shape), confidence.reshape(shape)
         labels[depth <= 0] = 0

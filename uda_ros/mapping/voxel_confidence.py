@@ -16,18 +16,19 @@ from uda_ros.mapping.semantic_tsdf import SemanticTSDF
 CHUNK_VOXELS = 1 << 18
 
 
-def vote_margin(tsdf: SemanticTSDF) -> np.ndarray:
-    """(capacity * voxels_per_block,) uint8: 0 = no evidence, else 1..255 = vote margin 0..1 (a voxel with
-    evidence is never 0, so 0 always means "the map knows nothing here")."""
+def vote_margin(tsdf: SemanticTSDF, rows: np.ndarray | None = None) -> np.ndarray:
+    """uint8 vote margin of the voxels at `rows` of the per-voxel arrays (default: every row): 0 = no evidence,
+    else 1..255 = margin 0..1 (a voxel with evidence is never 0, so 0 always means "the map knows nothing")."""
     labels = tsdf.voxel_labels()
-    out = np.zeros(labels.shape, np.uint8)
+    rows = np.arange(labels.size) if rows is None else np.asarray(rows, np.int64)
+    out = np.zeros(rows.shape, np.uint8)
     ev = tsdf.evidence()
-    voxels = np.flatnonzero(labels)
+    voxels = np.flatnonzero(labels[rows])
     for i in range(0, voxels.size, CHUNK_VOXELS):
-        rows = voxels[i:i + CHUNK_VOXELS]
-        votes = ev[rows].astype(np.float32)
+        sel = voxels[i:i + CHUNK_VOXELS]
+        votes = ev[rows[sel]].astype(np.float32)
         top2 = np.partition(votes, -2, axis=1)[:, -2:]
         total = np.maximum(votes.sum(1), np.float32(1e-12))
         margin = (top2[:, 1] - top2[:, 0]) / total
-        out[rows] = np.clip(np.rint(margin * 255), 1, 255).astype(np.uint8)
+        out[sel] = np.clip(np.rint(margin * 255), 1, 255).astype(np.uint8)
     return out

@@ -98,6 +98,8 @@ trainer_node:
     seed: 0
     device: cpu
     figure_rows: 4
+    pseudo_weight: none            # or confidence: pixels below pseudo_threshold ignored (docs/ADAPTATION.md)
+    pseudo_threshold: 0.5
     loss: ce                       # fine-tuning loss: ce, or softmax_ce (the paper's code)
     freeze_batchnorm: true         # BatchNorm statistics frozen while fine-tuning (batch 4 of one room)
     train_workers: 0               # processes fine-tuning strategies side by side (0: one per strategy up to one per core)
@@ -153,7 +155,7 @@ bag_recorder_node:
     # colour image is in the input bag (open both in Foxglove); add /uda/map/mesh to record the mesh, which
     # makes the mapper build one every mesh_period_s (CPU it otherwise spends on mapping).
     topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
-             /uda/labels/refined/informed, /uda/model/update,
+             /uda/labels/refined/informed, /uda/labels/multiview/confidence, /uda/model/update,
              /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
              /uda/labels/refined/informed/color, /camera/pose, /uda/round/status]
     qos_depth: 1000

@@ -12,9 +12,9 @@ from uda_ros.frames import CameraIntrinsics
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.keep_latest import KeepLatest
 from uda_ros.errors import InputError
-from uda_ros.graph.rounds import (MC_HIT, KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler,
-                                  SequenceInfo, rotation_deg)
-from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, gather_round
+from uda_ros.graph.rounds import (MC_CONFIDENCE, MC_HIT, KeyframeConfig, KeyframeSelector, Round, RoundConfig,
+                                  RoundScheduler, SequenceInfo, rotation_deg)
+from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, gather_round, round_sets
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.graph.sync import REJECT_DUPLICATE, REJECT_LATE, REJECT_OUT_OF_ORDER, ExactStampSync, StampRejected
 
@@ -375,6 +375,27 @@ def test_round_record_keeps_rounds_and_their_outcome_across_restarts(tmp_path):
     again.mark_failed(1, "no keyframes")
     assert again.state(1) == "failed" and again.unfinished() is None
     assert again.labels(1).root == tmp_path / "trainer" / "round_001" / "labels"
+
+
+def test_gather_round_reads_confidence_when_weighting_by_it_and_needs_it_of_every_keyframe(tmp_path):
+    frames, record = FrameStore(tmp_path / "f"), RoundRecord(tmp_path / "trainer")
+    labels = record.labels(0)
+    img, rgb = np.ones((2, 2), np.uint8), np.zeros((2, 2, 3), np.uint8)
+    for s in (1, 2, 3):
+        frames.put_many(s, {"rgb": rgb, "pt": img, "gt": img})
+        labels.put(s, "mc", img)
+    labels.put(1, MC_CONFIDENCE, np.array([[255, 0], [128, 40]], np.uint8))  # values past 40 are no label ids
+    labels.put(2, MC_CONFIDENCE, np.zeros((3, 3), np.uint8))  # wrong size: the keyframe is left out
+    cfg = AdaptConfig(strategy="mc", strategies=("pt", "mc"), pseudo_weight="confidence")
+    rnd = Round(0, (1, 2, 3), False)
+    assert complete_keyframes(rnd, frames, labels, round_sets(cfg)) == [1, 2]  # 3 has none yet
+    unweighted = AdaptConfig(strategy="mc", strategies=("pt", "mc"))
+    assert complete_keyframes(rnd, frames, labels, round_sets(unweighted)) == [1, 2, 3]
+    stamps, data = gather_round(rnd, frames, labels, cfg, log=lambda s: None)
+    assert stamps == [1] and list(data.label_sets) == ["pt", "mc"]
+    assert data.confidence[0].tolist() == [[255, 0], [128, 40]]
+    with pytest.raises(InputError, match="ir_3d runs offline only"):
+        round_sets(AdaptConfig(strategies=("pt", "ir_3d")))
 
 
 def test_gather_round_leaves_out_unposed_keyframes_and_reads_hit_masks(tmp_path):

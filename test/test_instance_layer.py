@@ -128,7 +128,7 @@ def test_memory_cap_raises_one_line_and_leaves_the_layer_unchanged():
     with pytest.raises(InstanceMemoryError) as err:
         layer.lift(mask_image(np.stack([which == 1, which == 0])), depth, K, VIEWS[0])
     assert "\n" not in str(err.value) and "memory_budget_mb=0.02" in str(err.value)
-    assert layer.num_blocks == 0 and layer.num_instances == 0
+    assert layer.num_blocks == 0 and layer.num_instances == 0 and len(layer.roots()) == 1  # no instance made
     big = InstanceLayer()
     big.lift(mask_image(np.stack([which == 1, which == 0])), depth, K, VIEWS[0])
     assert 0 < big.memory_bytes <= big.cfg.memory_budget_mb * 2**20

@@ -257,3 +257,23 @@ def test_player_plays_the_test_bag_after_the_bag_restamped(tmp_path, sim_bag, ra
     predictor = Predictor.from_checkpoint(random_model)
     for frame, msg in zip(test, topics["/uda/labels/prediction"][len(adapt):], strict=True):
         np.testing.assert_array_equal(codec.decode_mono8(msg, "prediction"), predictor.predict(frame.rgb))
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_render_node_publishes_the_confidence_the_trainer_weighs_by(tmp_path, sim_bag, random_model):
+    params = [f"trainer_node:model:={random_model}", f"segmentation_node:model:={random_model}",
+              "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
+              "trainer_node:label_timeout_s:=30.0", "trainer_node:pseudo_weight:=confidence"]
+    run, rec, _ = run_graph_sh(tmp_path, sim_bag, params, timeout=600)
+    report = json.loads((run / "report.json").read_text())
+    assert report["config"]["pseudo_weight"] == "confidence" and "mc" in report["adapted"]
+    topics = recorded(rec)  # recorded by default, like the other label topics
+    labels = {codec.stamp_ns(m): codec.decode_mono8(m, "mc") for m in topics["/uda/labels/multiview"]}
+    confidence = {codec.stamp_ns(m): codec.decode_mono8(m, "conf") for m in topics["/uda/labels/multiview/confidence"]}
+    assert set(confidence) == set(labels) and len(labels) == report["frames"]["adapt"]
+    values = np.concatenate([c.ravel() for c in confidence.values()])
+    assert 0 < np.mean(values > 0) and values.max() > 40  # 0..255, not label ids
+    for stamp, y in labels.items():
+        assert confidence[stamp].shape == y.shape
+        assert not confidence[stamp][y == 0].any()  # no label, no confidence

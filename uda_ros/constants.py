@@ -56,6 +56,7 @@ TOPIC_INSTANCE_GT = "/camera/instance/ground_truth"
 
 TOPIC_PREDICTION = "/uda/labels/prediction"
 TOPIC_MULTIVIEW = "/uda/labels/multiview"
+TOPIC_MULTIVIEW_CONFIDENCE = "/uda/labels/multiview/confidence"
 TOPIC_REFINED_GRID = "/uda/labels/refined/grid"
 TOPIC_REFINED_INFORMED = "/uda/labels/refined/informed"
 TOPIC_MODEL_UPDATE = "/uda/model/update"

@@ -84,6 +84,8 @@ Continual = Literal["previous", "cumulative"]
 CONTINUAL_MODES: tuple[str, ...] = ("previous", "cumulative")
 #: Label-store name of the render node's per-keyframe hit mask (1 = the Y^MC pixel came from a real map hit).
 MC_HIT = "mc_hit"
+#: Label-store name of the render node's per-keyframe confidence image (RenderResult.confidence, 0..255).
+MC_CONFIDENCE = "mc_confidence"
 ROUND_MODES: tuple[str, ...] = ("end_of_sequence", "every_n_keyframes")
 
 

@@ -2,7 +2,7 @@
 round's keyframes from the stores, and running it with the same round runner as `uda-ros adapt`.
 
 On disk, under the trainer's state directory (so that a restart loses nothing already received):
-  round_NNN/round.json   the announcement; labels/ the round's Y^MC, Y^IR and hit masks;
+  round_NNN/round.json   the announcement; labels/ the round's Y^MC, Y^IR, hit masks and confidence;
   round_NNN/<strategy>.pt  its checkpoints (.train.pt while one trains): once a round is done, the
       checkpoints of the rounds before the one before it are deleted (a continual round starts from
       the newest), so the disk a long walk takes stays bounded;
@@ -24,7 +24,7 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.graph.frame_store import FrameStore
-from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo
+from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.round import RoundData, RoundOutcome, run_round
@@ -102,6 +102,15 @@ def _index(round_dir: Path) -> int:
     return int(round_dir.name.removeprefix("round_"))
 
 
+def round_sets(cfg: AdaptConfig) -> list[str]:
+    """What a round needs per keyframe besides colour and Y*: the pseudo-label sets, and the confidence
+    images when fine-tuning weighs by them (a keyframe without one is incomplete, as without Y^MC)."""
+    if "ir_3d" in cfg.round_strategies():
+        raise InputError("strategies: ir_3d runs offline only (uda-ros adapt); the node graph has no instance "
+                         "layer yet")
+    return [*cfg.label_sets(), *([MC_CONFIDENCE] if cfg.pseudo_weight == "confidence" else [])]
+
+
 def complete_keyframes(rnd: Round, frames: FrameStore, labels: FrameStore, sets: Sequence[str]) -> list[int]:
     """The round's keyframes that hold colour, Y* and every label set in `sets`."""
     have_frames = set(frames.stamps("rgb", "pt"))
@@ -116,7 +125,7 @@ def _array_problem(name: str, array: np.ndarray, hw: tuple[int, int] | None) -> 
         return None if ok else f"rgb is {array.dtype} {array.shape}, expected uint8 (H, W, 3)"
     if array.dtype != np.uint8 or array.shape != hw:
         return f"{name} is {array.dtype} {array.shape}, its colour image {hw}"
-    if array.size and int(array.max()) > NUM_CLASSES - 1:
+    if name != MC_CONFIDENCE and array.size and int(array.max()) > NUM_CLASSES - 1:
         return f"{name} holds label id {int(array.max())} (NYU40 ids are 0..{NUM_CLASSES - 1})"
     return None
 
@@ -168,7 +177,7 @@ def _test_pair(test: FrameStore, stamp: int, log: Callable[[str], None]) -> tupl
 def gather_round(rnd: Round, frames: FrameStore, labels: FrameStore, cfg: AdaptConfig,
                  log: Callable[[str], None]) -> tuple[list[int], RoundData]:
     """(stamps, data) of the round's keyframes that are complete, posed and whose stored arrays fit."""
-    sets = cfg.label_sets()
+    sets = round_sets(cfg)
     unposed = set(rnd.unposed)
     stamps, images, label_sets, gts, skipped = load_keyframes(
         [s for s in complete_keyframes(rnd, frames, labels, sets) if s not in unposed], frames, labels, sets)
@@ -185,7 +194,8 @@ def gather_round(rnd: Round, frames: FrameStore, labels: FrameStore, cfg: AdaptC
                 "left out of coverage")
             hit = None
         hits.append(None if hit is None else hit.astype(bool))
-    return stamps, RoundData(images, label_sets, gts, hits=hits)
+    confidence = label_sets.pop(MC_CONFIDENCE, [])
+    return stamps, RoundData(images, label_sets, gts, hits=hits, confidence=confidence)
 
 
 def test_pairs(test: FrameStore, log: Callable[[str], None], group_of: Callable[[int], str | None] = lambda s: None

@@ -236,6 +236,7 @@ class InstanceLayer:
         best = order[np.r_[True, voxel_of[order][1:] != voxel_of[order][:-1]]]
         vox_mask = mask_of[best]  # voxel j (of key) belongs to this mask
         vox = vox[first]
+        self._allocate(vox)  # first: past the budget it raises before matching or merging changes anything
         owner = self._owners(vox)
         size = np.bincount(self._live_owners(), minlength=len(self._parent))
         voxels_of_mask = np.bincount(vox_mask, minlength=n + 1)
@@ -271,11 +272,10 @@ class InstanceLayer:
         return self.roots()[self._owner[: self.num_blocks * self._vpb][held]]
 
     def _vote(self, voxels: np.ndarray, inst: np.ndarray) -> None:
-        """One view's streaming majority vote: each voxel (distinct) seen as instance inst."""
+        """One view's streaming majority vote: each voxel (distinct, its block allocated) seen as instance inst."""
         if len(voxels) == 0:
             return
-        self._allocate(voxels)
-        rows, _ = self._rows(voxels)
+        rows, _ = self._rows(voxels)  # allocated by lift()
         current = self.roots()[self._owner[rows]]
         count = self._count[rows].astype(np.int32)
         same = (current == inst) & (count > 0)

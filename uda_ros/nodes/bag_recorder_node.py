@@ -20,8 +20,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW, TOPIC_POSE, TOPIC_PREDICTION, TOPIC_REFINED_GRID,
-                               TOPIC_REFINED_INFORMED)
+from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_POSE,
+                               TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED)
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_ROUND_STATUS
 from uda_ros.io import image_codec as codec
@@ -33,7 +33,8 @@ from uda_ros.nodes import ros_convert as rc
 LABEL_TOPICS = [TOPIC_PREDICTION, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED]
 # The palette images, /camera/pose and the round status too, so that config/foxglove_layout.json shows the
 # recording (the colour image is in the input bag: open both).
-DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MODEL_UPDATE, *map(rc.color_topic, LABEL_TOPICS), TOPIC_POSE, TOPIC_ROUND_STATUS]
+DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_MODEL_UPDATE, *map(rc.color_topic, LABEL_TOPICS),
+                  TOPIC_POSE, TOPIC_ROUND_STATUS]
 
 
 def _time(duration) -> QosTime:

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 from rclpy.node import Node
 
-from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE
+from uda_ros.constants import (FRAME_ID_CAMERA, TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_MULTIVIEW_CONFIDENCE,
+                               TOPIC_POSE)
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_MULTIVIEW_HIT,
@@ -107,6 +108,8 @@ class RenderNode(Node):
         self._round_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND, rc.latched_qos())
         self._labels_pub = rc.LabelPublisher(self, out_topic, rc.stream_qos(1000), color=color_labels)
         self._hit_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, rc.stream_qos(1000))
+        self._confidence_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_CONFIDENCE,
+                                                     rc.stream_qos(1000))
         self._snapshot_client = self.create_client(rc.ros_type(rc.TRIGGER), SERVICE_MAP_SNAPSHOT)
         self.create_service(rc.ros_type(rc.TRIGGER), SERVICE_ADAPT, self._on_adapt)
         self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
@@ -279,6 +282,7 @@ class RenderNode(Node):
             self.render_s += time.perf_counter() - t_render
             self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
             self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
+            self._confidence_pub.publish(rc.encode(codec.encode_mono8(out.confidence, stamp, FRAME_ID_CAMERA)))
             self.rendered += 1
         self._write_progress()  # at once: the trainer's report takes the render time from it
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "

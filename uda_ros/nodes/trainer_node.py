@@ -28,14 +28,15 @@ from pathlib import Path
 from rclpy.node import Node
 
 from uda_ros.constants import (TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
-                               TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_SEMANTIC_GT)
+                               TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED,
+                               TOPIC_SEMANTIC_GT)
 from uda_ros.errors import InputError
 from uda_ros.graph import (TOPIC_KEYFRAME, TOPIC_MODEL_CHUNKS, TOPIC_MULTIVIEW_HIT, TOPIC_NODE_STATUS, TOPIC_ROUND,
                            TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
-from uda_ros.graph.rounds import MC_HIT, Round, SequenceInfo
-from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, train_round
+from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
+from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, round_sets, train_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes import ros_convert as rc
@@ -55,6 +56,9 @@ PARAMETERS = {
     "device": "torch device: cpu or cuda",
     "train_workers": "processes fine-tuning strategies side by side (0: one per strategy up to one per CPU core)",
     "figure_rows": "rows per figure of the report",
+    "pseudo_weight": "none (every pseudo-label pixel counts) or confidence (pixels whose map confidence on "
+                     "/uda/labels/multiview/confidence is below pseudo_threshold are ignored)",
+    "pseudo_threshold": "with pseudo_weight confidence: the confidence (0..1) a pixel needs",
 }
 
 
@@ -65,6 +69,7 @@ class TrainerNode(Node):
         self.run_dir = Path(p("run_dir", "runs/graph", "run directory: report.json, report.md; state in RUN_DIR/trainer"))
         model = p("model", "", "source checkpoint every strategy is fine-tuned from (empty: the committed default)")
         self.cfg = AdaptConfig(**rc.declare_fields(self, AdaptConfig, PARAMETERS))
+        round_sets(self.cfg)  # a strategy the graph cannot train fails here, before the model loads
         transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
         color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic")
         compressed_topic = p("color_compressed_topic", TOPIC_COLOR_COMPRESSED, "compressed colour topic")
@@ -146,7 +151,8 @@ class TrainerNode(Node):
         sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))
         sub(codec.IMAGE, self.gt_topic, self._on_frame_part(self.gt_topic, codec.IMAGE, codec.decode_mono8))
         sub(rc.HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, rc.HEADER, None), rc.stream_qos(100))
-        for name, topic in {**label_topics, MC_HIT: TOPIC_MULTIVIEW_HIT}.items():
+        for name, topic in {**label_topics, MC_HIT: TOPIC_MULTIVIEW_HIT,
+                            MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE}.items():
             sub(codec.IMAGE, topic, self._on_label(name, topic), rc.stream_qos(1000))
         rc.forget_dropped_keyframes(self, self._warn, self.frames)
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
@@ -288,7 +294,7 @@ class TrainerNode(Node):
                 idle, age = now - self._last_label, now - self._round_started
             if rnd is None:
                 continue
-            complete = len(complete_keyframes(rnd, self.frames, self._labels(rnd), self.cfg.label_sets()))
+            complete = len(complete_keyframes(rnd, self.frames, self._labels(rnd), round_sets(self.cfg)))
             # A keyframe whose colour or Y* never got here (dropped by a busy segmentation node, or sent while
             # this node was down) will not come any more once the round is a few seconds old.
             stored = set(self.frames.stamps("rgb", "pt"))

@@ -47,10 +47,13 @@ class InstanceConfig:
     block_resolution: int = MapConfig.block_resolution
     depth_min: float = MapConfig.depth_min
     depth_max: float = MapConfig.depth_max
-    #: A mask joins the instance it overlaps most when the overlap is this share of the smaller of the two.
+    #: A mask joins the instance it overlaps most when the overlap is this share of the smaller of the two
+    #: (0.3: on development room 110, 0.15 and 0.5 gave 1.9 and 0.4 points less Y^IR3D mIoU).
     match_overlap: float = 0.3
-    #: Other instances that a mask overlaps by this share of the smaller are merged into its instance.
-    merge_overlap: float = 0.5
+    #: Other instances that a mask overlaps by this share of the smaller are merged into its instance. 0.8:
+    #: on development rooms 110 and 111 0.5 merged across objects (Y^IR3D 49.3 and 33.4 mIoU against 54.7
+    #: and 37.6 at 0.8; 0.9 and 1.0 the same as 0.8), docs/results/ablations/instance_layer_dev_rooms.
+    merge_overlap: float = 0.8
     #: Masks lifting into fewer voxels are ignored (specks at depth edges).
     min_voxels: int = 4
     #: Hard cap on the layer's storage; exceeding it raises InstanceMemoryError.

@@ -67,6 +67,7 @@ def test_ir_3d_and_confidence_weighting_offline(tmp_path):
     assert report["pseudo_labels"]["ir_3d"] != report["pseudo_labels"]["mc"]  # the instances repainted Y^MC
     assert report["config"]["pseudo_weight"] == "confidence" and report["config"]["pseudo_threshold"] == 0.5
     assert "instances" in report["timing_s"]
+    assert report["config"]["instance_layer"]["merge_overlap"] == 0.8
 
 
 def test_bad_bag_is_one_line_and_exit_2(tmp_path, capsys):

@@ -231,13 +231,13 @@ class InstanceLayer:
         v, u, vox = self._lift(depth, intrinsics, pose, masks > 0)
         if len(vox) == 0:
             return ids
-        key, first, inv = np.unique(_pack(vox), return_index=True, return_inverse=True)
+        _, first, inv = np.unique(_pack(vox), return_index=True, return_inverse=True)
         # One mask per voxel per view: the one with most pixels in it.
         pair, pixels = np.unique(inv.astype(np.int64) * (n + 1) + masks[v, u], return_counts=True)
         voxel_of, mask_of = pair // (n + 1), pair % (n + 1)
         order = np.lexsort((-pixels, voxel_of))
         best = order[np.r_[True, voxel_of[order][1:] != voxel_of[order][:-1]]]
-        vox_mask = mask_of[best]  # voxel j (of key) belongs to this mask
+        vox_mask = mask_of[best]  # distinct voxel j belongs to mask vox_mask[j]
         vox = vox[first]
         self._allocate(vox)  # first: past the budget it raises before matching or merging changes anything
         owner = self._owners(vox)

@@ -210,7 +210,9 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
 
     outcome = run_round(data, ((f.rgb, f.semantic_gt) for f in _take(test_reader, test_idx, "evaluate")),
                         len(test_idx), source_model, cfg, frames={"adapt": len(adapt_idx), "integrated": integrated},
-                        config=_config_dict(run, model_path, model_meta, source_model), stage_timing=clock.seconds,
+                        config={**_config_dict(run, model_path, model_meta, source_model),
+                                **({"instance_layer": layer.cfg.to_dict()} if layer is not None else {})},
+                        stage_timing=clock.seconds,
                         started=t_total)
     # The run directory is written beside `out` and then replaces it whole: no file of an older run stays.
     with atomic_path(run.out, owned=outputs.owned_by(outputs.RUN, run.force)) as run_dir:

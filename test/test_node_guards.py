@@ -247,3 +247,14 @@ def test_a_bad_trainer_parameter_ends_the_node_with_one_line_and_exit_2(tmp_path
     proc = subprocess.run([sys.executable, "-m", "uda_ros.nodes.trainer_node", "--ros-args", "-p", f"deploy:={value}",
                            "-p", f"run_dir:={tmp_path}"], env=_node_env(), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [message], proc.stderr
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("param, message", [
+    ("strategies:=[pt,ir_3d]", "error: strategies: ir_3d runs offline only (uda-ros adapt); the node graph has no "
+                               "instance layer yet"),
+    ("pseudo_weight:=entropy", "error: pseudo weight: unknown 'entropy' (choose from none, confidence)")])
+def test_a_trainer_given_what_the_graph_cannot_train_ends_with_one_line_and_exit_2(tmp_path, param, message):
+    proc = subprocess.run([sys.executable, "-m", "uda_ros.nodes.trainer_node", "--ros-args", "-p", param,
+                           "-p", f"run_dir:={tmp_path}"], env=_node_env(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [message], proc.stderr

@@ -23,6 +23,7 @@ from uda_ros.mapping.config import MapConfig
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.stages import (
     Evaluation,
+    confident_labels,
     evaluate_models,
     hit_fraction,
     instance_purity,
@@ -38,13 +39,17 @@ class RoundData:
     neither trained on nor scored, so it is not here)."""
 
     images: list[np.ndarray]
-    #: "pt" (Y*), "mc" (Y^MC), "ir_g", "ir_i" (Y^IR): one label image per entry of images.
+    #: "pt" (Y*), "mc" (Y^MC), "ir_g", "ir_i" (Y^IR), "ir_3d" (Y^IR3D): one label image per entry of images.
     label_sets: dict[str, list[np.ndarray]]
     gts: list[np.ndarray | None]
     #: Instance ground truth per frame (for instance purity), or empty.
     instances: list[np.ndarray | None] = field(default_factory=list)
     #: Y^MC hit mask per frame (True = a real map hit, not the fill), None where unknown.
     hits: list[np.ndarray | None] = field(default_factory=list)
+    #: Pixels of each frame that a 3D instance painted in Y^IR3D (with ir_3d only).
+    instance_hits: list[np.ndarray] = field(default_factory=list)
+    #: Map confidence per frame (uint8, RenderResult.confidence), for AdaptConfig.pseudo_weight "confidence".
+    confidence: list[np.ndarray | None] = field(default_factory=list)
     #: Y^IR made with ground-truth instance masks (an upper bound, labelled as an oracle), or empty.
     oracle_sets: dict[str, list[np.ndarray]] = field(default_factory=dict)
     #: Labelled source-domain (rgb, ground truth) pairs every strategy also trains on (train/rehearsal.py).
@@ -133,7 +138,13 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
             log(f"{s} already trained, loading {checkpoints[s]}")
             models[s], _ = load_checkpoint(checkpoints[s], model_name, device=cfg.device)
             todo.remove(s)
-    trained = finetune_strategies(source_model, data.images, data.label_sets, todo, cfg, workers=cfg.train_workers,
+    train_sets = data.label_sets
+    if cfg.pseudo_weight == "confidence" and todo:
+        if len(data.confidence) != len(data.images):
+            raise ValueError(f"pseudo_weight confidence: {len(data.confidence)} confidence images for "
+                             f"{len(data.images)} keyframes")
+        train_sets = confident_labels(data.label_sets, data.confidence, cfg.pseudo_threshold)
+    trained = finetune_strategies(source_model, data.images, train_sets, todo, cfg, workers=cfg.train_workers,
                                   log=log, on_batch=on_batch, checkpoint_dir=checkpoint_dir, progress=progress,
                                   start_models=start_models, rehearsal=data.rehearsal)
     models.update(trained)
@@ -158,6 +169,8 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
     known = [(h, g) for h, g in zip(data.hits, data.gts, strict=True) if h is not None] if data.hits else []
     if known:
         report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in known], [g for _, g in known])}
+    if data.instance_hits:
+        report.setdefault("coverage", {})["ir_3d"] = hit_fraction(data.instance_hits, data.gts)
     report["config"] = {**config, "strategies": strategies}
     report["provenance"] = round_provenance(cfg, strategies, settings=settings or {}, inputs=inputs or {},
                                             map_config=map_config)

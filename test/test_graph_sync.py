@@ -16,7 +16,8 @@ from uda_ros.graph.rounds import (MC_HIT, KeyframeConfig, KeyframeSelector, Roun
                                   SequenceInfo, rotation_deg)
 from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, gather_round
 from uda_ros.pipeline.config import AdaptConfig
-from uda_ros.graph.sync import REJECT_DUPLICATE, REJECT_LATE, REJECT_OUT_OF_ORDER, ExactStampSync, StampRejected
+from uda_ros.graph.sync import (REJECT_AHEAD, REJECT_DUPLICATE, REJECT_LATE, REJECT_UNSTAMPED, ExactStampSync,
+                                StampRejected)
 
 A, B, C = "/a", "/b", "/c"
 
@@ -81,15 +82,128 @@ def test_sync_capacity_is_per_topic_and_drops_whole_stamps():
     assert sync.pending() == {A: 1, B: 0}
 
 
-@pytest.mark.parametrize("second, reason", [(10, REJECT_DUPLICATE), (9, REJECT_OUT_OF_ORDER)])
-def test_sync_rejects_duplicate_and_out_of_order_stamps_per_topic(second, reason):
+def test_sync_rejects_a_repeated_stamp_per_topic():
     sync = ExactStampSync([A, B])
     sync.add(A, 10, "first")
     with pytest.raises(StampRejected) as err:
-        sync.add(A, second, "again")
-    assert err.value.reason == reason and A in str(err.value)
-    assert sync.stats.rejected[reason] == 1
+        sync.add(A, 10, "again")
+    assert err.value.reason == REJECT_DUPLICATE and A in str(err.value)
+    assert sync.stats.rejected[REJECT_DUPLICATE] == 1
     assert sync.add(B, 10, "b").items[A] == "first"  # the rejected message changed nothing
+    with pytest.raises(StampRejected) as err:
+        sync.add(B, 10, "b again")  # a resent frame, after its match
+    assert err.value.reason == REJECT_DUPLICATE
+
+
+def test_sync_an_older_stamp_on_a_topic_still_matches_while_no_frame_passed_it():
+    sync = ExactStampSync([A, B])
+    sync.add(A, 10, "a10")
+    assert sync.add(A, 9, "a9") is None  # a stray newer stamp came first on A: 9 is not "old"
+    assert sync.add(B, 9, "b9").items == {A: "a9", B: "b9"}
+    assert sync.add(B, 10, "b10").items == {A: "a10", B: "b10"}
+
+
+def test_sync_stamp_zero_is_unset():
+    sync = ExactStampSync([A, B])
+    with pytest.raises(StampRejected) as err:
+        sync.add(A, 0, "a0")
+    assert err.value.reason == REJECT_UNSTAMPED and "unset" in str(err.value)
+
+
+S = 1_700_000_000 * 10**9  # a real-looking start of a walk
+FRAME = 100_000_000  # 10 Hz
+FAR = {"future": S + 10 * 365 * 86400 * 10**9, "ahead": S + 60 * 10**9, "past": 10**9}
+
+
+def _walk(sync, topics, frames, start=S, bogus=None):
+    """Feeds `frames` real frames (parts in topic order) and returns the stamps matched; bogus (topic, stamp)
+    pairs go in between the first frames' parts."""
+    matched = []
+    for k in range(frames):
+        stamp = start + k * FRAME
+        for t in topics:
+            if bogus and k < len(bogus):
+                try:
+                    if (m := sync.add(*bogus[k], "bogus")) is not None:
+                        matched.append(m.stamp_ns)
+                except StampRejected:
+                    pass
+            if (m := sync.add(t, stamp, (t, k))) is not None:
+                matched.append(m.stamp_ns)
+    return matched
+
+
+@pytest.mark.parametrize("where", sorted(FAR))
+@pytest.mark.parametrize("topic", [A, B, C])
+def test_sync_a_bad_stamp_on_any_required_topic_does_not_stop_real_frames(topic, where):
+    """The issue's case: one message stamped years ahead (or far back) on one topic; every real frame after it
+    must still match, before and after a few frames have matched."""
+    for before in (0, 3):
+        sync = ExactStampSync([A, B, C], capacity=5)
+        expected = [S + k * FRAME for k in range(40)]
+        matched = _walk(sync, [A, B, C], before)
+        try:
+            assert sync.add(topic, FAR[where], "bogus") is None
+        except StampRejected as exc:
+            assert exc.reason == REJECT_LATE  # far back, after frames matched
+        matched += _walk(sync, [A, B, C], 40 - before, start=S + before * FRAME)
+        assert matched == expected, (topic, where, before)
+
+
+def test_sync_a_far_future_stamp_is_dropped_with_one_warning_after_capacity_matches():
+    sync = ExactStampSync([A, B], capacity=4)
+    _walk(sync, [A, B], 2)
+    sync.add(A, FAR["future"], "bogus")
+    warnings = []
+    for k in range(2, 12):
+        sync.add(A, S + k * FRAME, k)
+        warnings += sync.add(B, S + k * FRAME, k).warnings
+    assert len(warnings) == 1 and A in warnings[0] and str(FAR["future"]) in warnings[0]
+    assert sync.stats.rejected[REJECT_AHEAD] == 1 and sync.pending() == {A: 0, B: 0}
+
+
+def test_sync_many_bad_stamps_stay_bounded_and_real_frames_match():
+    sync = ExactStampSync([A, B], capacity=5)
+    bogus = [(t, FAR["future"] + k) for k in range(50) for t in (A, B) if k % 2 == (t == B)]
+    matched = _walk(sync, [A, B], 60, bogus=bogus)
+    assert matched == [S + k * FRAME for k in range(60)]
+    assert max(sync.pending().values()) <= 2 * sync.capacity
+
+
+def test_sync_a_stamp_far_ahead_that_completes_is_a_frame():
+    """A clock stepped forward: the frame far ahead completes and the frames go on from there."""
+    sync = ExactStampSync([A, B])
+    _walk(sync, [A, B], 3)
+    later = S + 3600 * 10**9
+    assert _walk(sync, [A, B], 5, start=later) == [later + k * FRAME for k in range(5)]
+
+
+def test_sync_every_topic_going_back_together_is_a_time_jump():
+    sync = ExactStampSync([A, B], optional=[C])
+    assert len(_walk(sync, [C, A, B], 10)) == 10
+    with pytest.raises(StampRejected) as err:
+        sync.add(A, S, "replayed a")  # one topic back alone: a repeated frame, not yet a jump
+    assert err.value.reason == REJECT_DUPLICATE
+    match = sync.add(B, S, "replayed b")
+    assert match is not None and match.jump is not None
+    assert (match.jump.previous_ns, match.jump.stamp_ns) == (S + 9 * FRAME, S)
+    assert match.items == {A: "replayed a", B: "replayed b"} and "time jump" in match.jump.describe()
+    with pytest.raises(StampRejected) as err:
+        sync.add(B, S, "resent b")  # the player sending the frame again is no second jump
+    assert err.value.reason == REJECT_DUPLICATE
+    # The second pass goes on as a new timeline: its frames match, no more jumps.
+    assert _walk(sync, [A, B], 10, start=S + FRAME)[:9] == [S + k * FRAME for k in range(1, 10)]
+    assert sync.stats.jumps == 1
+
+
+def test_sync_the_last_frame_sent_again_is_no_time_jump():
+    sync = ExactStampSync([A, B])
+    _walk(sync, [A, B], 3)
+    for t in (A, B):
+        with pytest.raises(StampRejected) as err:
+            sync.add(t, S + 2 * FRAME, "resent")
+        assert err.value.reason == REJECT_DUPLICATE
+    assert sync.stats.jumps == 0
 
 
 def test_sync_rejects_stamps_at_or_before_the_last_match():

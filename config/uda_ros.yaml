@@ -38,6 +38,8 @@ mapping_node:
     qos_depth: 10
     qos_reliability: reliable
     log_period_s: 10.0
+    on_time_jump: keep_map         # the clock went back (bag replayed, new walk, reset clock): keep_map or reset_map
+    stall_s: 30.0                  # input without output this long: the node logs that it is stalled, and why
 
 render_node:
   ros__parameters:
@@ -61,6 +63,8 @@ render_node:
     qos_reliability: reliable
     log_period_s: 10.0
     color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
+    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    stall_s: 30.0
 
 refine_node:
   ros__parameters:
@@ -85,6 +89,8 @@ refine_node:
     qos_reliability: reliable
     log_period_s: 10.0
     color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
+    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    stall_s: 30.0
 
 trainer_node:
   ros__parameters:
@@ -123,6 +129,8 @@ trainer_node:
     qos_depth: 10
     qos_reliability: reliable
     log_period_s: 10.0
+    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    stall_s: 30.0
 
 bag_player_node:
   ros__parameters:
@@ -146,6 +154,8 @@ bag_player_node:
     adapt_timeout_s: 60.0
     resume: true
     qos_depth: 10
+    passes: 1                      # times the bag is played in a row; each later pass is a backward time jump
+    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
 
 bag_recorder_node:
   ros__parameters:

@@ -33,7 +33,7 @@ def test_oracle_labels_give_multiview_labels_above_85(sim_bag, tmp_path):
     assert min(per_class.values()) >= 70.0
     assert report["coverage"]["mc_hit"] < 0.99
     assert report["pseudo_labels"]["mc"] >= 85.0
-    assert report["frames"] == {"adapt": 240, "test": 60, "integrated": 240, "scored": 240}
+    assert report["frames"] == {"adapt": 240, "test": 60, "integrated": 240, "scored": 240, "lost": 0}
     assert set(report["adapted"]) == {"pt"}
 
 

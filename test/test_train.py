@@ -331,7 +331,7 @@ def test_round_runner_reports_and_reuses_the_checkpoints_of_a_round(tmp_path):
     first = once()
     report = first.report
     assert set(report["pseudo_labels"]) == {"pt", "mc"} and set(report["adapted"]) == {"pt", "mc"}
-    assert report["frames"] == {"adapt": 5, "test": 4, "integrated": 4, "scored": 4}
+    assert report["frames"] == {"adapt": 5, "test": 4, "integrated": 4, "scored": 4, "lost": 0}
     assert report["coverage"] == {"mc_hit": 1.0} and report["config"] == {"bag": "b", "strategies": ["pt", "mc"]}
     assert list(report["timing_s"]) == ["train", "evaluate", "total"]
     assert sorted(p.name for p in (tmp_path / "round").iterdir()) == ["mc.pt"]  # no .train.pt left behind

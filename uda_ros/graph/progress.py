@@ -110,7 +110,8 @@ def status_line(progress: dict[str, dict[str, Any]]) -> str:
     """One line over the nodes that have reported, in pipeline order."""
     parts = []
     if p := progress.get("bag_player_node"):
-        parts.append(f"played {p.get('played', 0)}/{p.get('frames', '?')}")
+        parts.append(f"played {p.get('played', 0)}/{p.get('frames', '?')}"
+                     + (f" ({p['lost']} lost: not acknowledged after every resend)" if p.get("lost") else ""))
     if p := progress.get("segmentation_node"):
         parts.append(f"segmented {p.get('segmented', 0)}")
     if p := progress.get("mapping_node"):
@@ -129,6 +130,8 @@ def status_line(progress: dict[str, dict[str, Any]]) -> str:
             text += (f", {p['strategy']} ({p['strategy_index']}/{p['strategies']}) epoch {p['epoch']}/{p['epochs']}"
                      + (f", ETA {_duration(p['eta_s'])}" if p.get("eta_s") is not None else ""))
         parts.append(text)
+    # A stage that takes input but puts nothing out says so, with its reason (graph/faults.py StallWatch).
+    parts += [f"STALLED {p['stall']}" for p in progress.values() if p.get("stall")]
     return "; ".join(parts) if parts else "no node has reported yet"
 
 

@@ -318,6 +318,20 @@ class RoundScheduler:
         self.dropped += len(dropped)
         return dropped
 
+    def time_jump(self, *, drop: bool) -> list[int]:
+        """The clock went back: keyframes older than the last one are taken again (a stamp already kept is not
+        kept twice). drop: every keyframe kept is dropped too (the map they were rendered from is gone);
+        returns those dropped."""
+        self._last = -1
+        if not drop:
+            return []
+        dropped = self.keyframes
+        self.trained, self.pending, self.groups = [], [], {}
+        self.replay = ReplayBuffer(self.cfg.replay, [])
+        self._since_round, self._in_round = 0, set()
+        self.dropped += len(dropped)
+        return dropped
+
     def release_round(self) -> None:
         """The trainer has read the newest round's keyframes (it trains, or is done): the cap may drop them."""
         self._in_round = set()

@@ -264,7 +264,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
                 on_start: Callable[[Sequence[str], int], Callable[[str, int], None]] | None = None,
                 sequence: SequenceInfo = SequenceInfo(), test_bag: Path | None = None,
                 source_frames: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> TrainedRound:
+                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = (), lost: int = 0) -> TrainedRound:
     """Runs one graph round with pipeline.round.run_round and writes its report into report_dir.
 
     Checkpoints go to the round's directory: one that exists is loaded instead of retrained, and an
@@ -293,7 +293,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
     model_name = getattr(source_model, "model_name", None)
     outcome = run_round(
         data, pairs, n_test, source_model, cfg, strategies=strategies,
-        frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated},
+        frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated, "lost": lost},
         config={**cfg.to_dict(), **config, "round": rnd.index, "final": rnd.final, "voxel_size": rnd.voxel_size,
                 "map_snapshot": rnd.map_snapshot, "continual": rnd.continual, "source_replay": len(rehearsal)},
         stage_timing=stage_timing, started=t_round, checkpoint_dir=record.dir(rnd.index),

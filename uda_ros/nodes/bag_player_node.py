@@ -11,7 +11,8 @@ topic in `wait_for`, and for frames with a pose also in `wait_for_posed` (the ma
 acknowledgement); a frame not acknowledged in time is sent again once every node is up (a node
 restarted mid-run). At the end of the bag it waits for the last frame, then calls /uda/adapt.
 Progress is kept in RUN_DIR/player/progress.json: a restarted player resumes after the last frame
-it sent.
+it sent. With passes > 1 the bag is played again from its start after its end: each pass after the
+first goes back in time, as a bag replayed on a robot does (docs/ROBOT.md "Faults and restarts").
 """
 
 from __future__ import annotations
@@ -68,10 +69,15 @@ class BagPlayerNode(Node):
         run_dir = Path(p("run_dir", "runs/graph", "run directory (progress in RUN_DIR/player)"))
         resume = p("resume", True, "skip the frames a previous run of this player already sent")
         depth = p("qos_depth", 10, "publisher queue depth")
+        self.passes = p("passes", 1, "times the bag is played in a row; each pass after the first goes back in time, "
+                                     "which the nodes handle as on_time_jump says (a resumed player resumes the first)")
+        self.faults = rc.declare_faults(self, ("on_time_jump",))
         if not bag:
             raise InputError("parameter bag is required (bag:=PATH)")
         if self.color_format not in codec.COLOR_FORMATS or self.depth_encoding not in codec.DEPTH_ENCODINGS:
             raise InputError(f"color_format {self.color_format!r} / depth_encoding {self.depth_encoding!r} unknown")
+        if self.passes < 1:
+            raise InputError(f"passes must be >= 1, got {self.passes}")
         if not 0.0 < adapt_fraction <= 1.0:
             raise InputError(f"adapt_fraction must be in (0, 1], got {adapt_fraction}")
 
@@ -104,9 +110,11 @@ class BagPlayerNode(Node):
         self._acked = threading.Condition()
         self.sent = 0
         self.ack_timeouts = 0
+        self.lost = 0  # frames given up on after resend_attempts (report.json frames.lost)
         self._stop = threading.Event()
         self._warn = rc.WarnOnce(self)
-        rc.report_progress(self, run_dir, lambda: {"played": self.sent, "frames": self.sequence.frames})
+        self._write_progress = rc.report_progress(self, run_dir, lambda: {
+            "played": self.sent, "frames": self.sequence.frames * self.passes, "lost": self.lost})
 
         t = self.topics
         qos = rc.stream_qos(depth)
@@ -209,10 +217,14 @@ class BagPlayerNode(Node):
                 self._await_nodes()
                 self._stop.wait(self.start_delay)
             self._publish(frame)
-            if not (self.flow_control and rate == 0) or not self._await_acks(frame.stamp_ns, topics):
+            if not (self.flow_control and rate == 0) or not (missing := self._await_acks(frame.stamp_ns, topics)):
                 return
             if self._stop.is_set():
                 return
+        self.lost += 1
+        self.get_logger().warning(f"frame {frame.stamp_ns} ns: no acknowledgement on {', '.join(missing)} after "
+                                  f"{self.resend_attempts} resends; given up, going on ({self.lost} lost so far)")
+        self._write_progress()
 
     def _await_nodes(self) -> None:
         deadline = time.monotonic() + self.startup_timeout
@@ -241,9 +253,14 @@ class BagPlayerNode(Node):
         pub["color"].publish(rc.encode(codec.encode_color(frame.rgb, s, self.color_format)))
 
     def _frames(self):
-        yield from self.reader
-        if self.test_reader is not None:
-            yield from restamped(self.test_reader, self.test_shift)
+        for n in range(self.passes):
+            if n:
+                self.get_logger().warning(f"pass {n + 1} of {self.passes}: playing the bag again from its start, back "
+                                          f"in time; the nodes take it as a time jump (on_time_jump "
+                                          f"{self.faults.on_time_jump})")
+            yield from ((n, f) for f in self.reader)
+            if self.test_reader is not None:
+                yield from ((n, f) for f in restamped(self.test_reader, self.test_shift))
 
     def _play(self) -> None:
         from uda_ros.io.atomic import write_json
@@ -257,10 +274,10 @@ class BagPlayerNode(Node):
             self.flow_control = False
         self._stop.wait(self.start_delay)
         t_start, first, last, topics, rate = time.monotonic(), None, None, [], self.rate
-        for frame in self._frames():
+        for n, frame in self._frames():
             if self._stop.is_set():
                 return
-            if frame.stamp_ns <= self.resume_after:
+            if n == 0 and frame.stamp_ns <= self.resume_after:
                 continue
             if self._await_round():
                 first = None  # the real-time clock starts again after the pause

@@ -48,6 +48,7 @@ class MappingNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        self.faults = rc.declare_faults(self)
 
         self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
         self.tsdf = None
@@ -68,6 +69,7 @@ class MappingNode(Node):
         self._mesh_integrated = 0  # an empty map has no mesh to show
         self._warn = rc.WarnOnce(self)
         self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=capacity)
+        self.received = 0  # frame parts that arrived, for the stall check
 
         self._ack = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_MAP_INTEGRATED, rc.stream_qos(100))
         self._mesh = self.create_publisher(rc.ros_type(rc.MARKER), TOPIC_MAP_MESH, rc.latched_qos())
@@ -85,8 +87,10 @@ class MappingNode(Node):
         if mesh_period > 0:
             self.create_timer(mesh_period, rc.guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
         self.create_timer(log_period, self._report)
+        stall = rc.watch_stall(self, "mapping", self.faults.stall_s,
+                               lambda: (self.received, sum(self.acked.values()), self.sync.stats.describe()))
         rc.report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"],
-                                                   "integrate_s": round(self.integrate_s, 2)})
+                                                   "integrate_s": round(self.integrate_s, 2), "stall": stall.stalled})
 
     def _on_sequence(self, raw: bytes) -> None:
         self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
@@ -98,6 +102,7 @@ class MappingNode(Node):
 
     def _on_part(self, topic: str, msgtype: str, decoder):
         def take(raw: bytes) -> None:
+            self.received += 1
             msg = rc.decode(raw, msgtype, topic)
             if decoder is None:
                 value = codec.decode_pose(msg)
@@ -107,8 +112,20 @@ class MappingNode(Node):
                 value = decoder(msg, topic)
             match = self.sync.add(topic, codec.stamp_ns(msg), value)
             if match is not None:
+                for line in match.warnings:
+                    self._warn(topic, line)
+                if match.jump is not None:
+                    self._time_jump(match.jump)
                 self._integrate(match.stamp_ns, match.items)
         return take
+
+    def _time_jump(self, jump) -> None:
+        if self.faults.reset_map:
+            self.tsdf = SemanticTSDF(self.tsdf.cfg)
+            self._since_snapshot = 1  # the empty map replaces the snapshot at the next save
+        kept = "map reset (on_time_jump reset_map)" if self.faults.reset_map else \
+            f"map of {self.tsdf.frames_integrated} frames kept (on_time_jump keep_map)"
+        self.get_logger().warning(f"{jump.describe()}: sync restarted, {kept}")
 
     def _integrate(self, stamp: int, parts: dict) -> None:
         done = False

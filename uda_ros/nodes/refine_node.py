@@ -60,6 +60,7 @@ class RefineNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        self.faults = rc.declare_faults(self)
         color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
         self.color_topic, color_type = rc.color_input(transport, color_topic, compressed_topic)
         if segmenter == "sam" and not sam_checkpoint:
@@ -81,6 +82,7 @@ class RefineNode(Node):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.refined = 0
+        self.announced = 0  # keyframe announcements heard, for the stall check
         self.dropped = 0
         self.seconds = 0.0
         self._warn = rc.WarnOnce(self)
@@ -98,7 +100,10 @@ class RefineNode(Node):
         if segmenter == "oracle":
             sub(codec.IMAGE, instance_topic, self._on_part(instance_topic, codec.IMAGE, codec.decode_instance))
         sub(codec.IMAGE, multiview_topic, self._on_multiview(multiview_topic), rc.stream_qos(1000))
+        stall = rc.watch_stall(self, "refine keyframes", self.faults.stall_s,
+                               lambda: (self.announced, self.sync.stats.matched, self.sync.stats.describe()))
         self._write_progress = rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
+                                                   "stall": stall.stalled,
                                                    "refine_s": round(self.seconds, 2), "segmenter": segmenter,
                                                    "grid_spacing": grid_spacing, "min_area_frac": min_area_frac})
         self._worker = threading.Thread(target=self._refine_loop, daemon=True)
@@ -119,8 +124,15 @@ class RefineNode(Node):
             stamp = rc.stamp_of(msg)
             if self.sequence.is_test(stamp):
                 return  # never a keyframe: do not let test frames push keyframes out of the buffers
+            self.announced += topic == TOPIC_KEYFRAME
             match = self.sync.add(topic, stamp, None if decoder is None else decoder(msg, topic))
             if match is not None:
+                for line in match.warnings:
+                    self._warn(topic, line)
+                if match.jump is not None:
+                    # The keyframes stored stay until the render node drops them (it does with reset_map).
+                    self.get_logger().warning(f"{match.jump.describe()}: keyframe sync restarted "
+                                              f"(on_time_jump {self.faults.on_time_jump})")
                 self._keep(match.stamp_ns, match.items)
         return take
 

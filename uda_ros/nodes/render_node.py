@@ -32,6 +32,7 @@ from uda_ros.frames import CameraIntrinsics
 from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_MULTIVIEW_HIT,
                            TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.sync import ExactStampSync, StampRejected, TimeJump
 from uda_ros.graph.pose_match import Offer, PoseMatcher
 from uda_ros.graph.rounds import (KeyframeConfig, KeyframeSelector, Round, RoundConfig, RoundScheduler, SequenceInfo,
                                   parse_round_status)
@@ -77,6 +78,7 @@ class RenderNode(Node):
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
         color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
+        self.faults = rc.declare_faults(self)
 
         self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
         self.state_path = run_dir / "render" / "state.json"
@@ -91,6 +93,9 @@ class RenderNode(Node):
         self.intrinsics: CameraIntrinsics | None = None
         self.trainer_status: dict = {}
         self.poses = PoseMatcher()
+        # Frames are camera_info + pose at one stamp: a sync over the two only to notice the clock going back.
+        self._jumps = ExactStampSync([info_topic, pose_topic])
+        self._frames_in = self._offers = 0  # adapt frames heard, and offered to the selector: the stall check
         self._final_requested = False
         self.rendered = 0  # Y^MC published, over all rounds
         self.render_s = 0.0  # summed ray-casting time, as `uda-ros adapt` times its render stage
@@ -118,7 +123,10 @@ class RenderNode(Node):
                                  rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
         self.create_subscription(rc.ros_type(codec.POSE_STAMPED), pose_topic,
                                  rc.guarded(self, self._warn, pose_topic, self._on_pose(pose_topic)), qos, raw=True)
+        stall = rc.watch_stall(self, "keyframe selection", self.faults.stall_s,
+                               lambda: (self._frames_in, self._offers, "poses and camera_info do not pair up"))
         self._write_progress = rc.report_progress(self, run_dir, lambda: {
+            "stall": stall.stalled,
             "keyframes": len(self.scheduler.keyframes), "rendered": self.rendered, "render_s": round(self.render_s, 2),
             "mc_fill": self.render_cfg.fill, "rounds_started": self.scheduler.rounds_started,
             "coalesced": self._coalesced, "dropped": self.scheduler.dropped,
@@ -147,6 +155,7 @@ class RenderNode(Node):
             msg = rc.decode(raw, codec.CAMERA_INFO, topic)
             self.intrinsics = codec.decode_camera_info(msg, topic)
             stamp = codec.stamp_ns(msg)
+            self._watch_clock(topic, stamp)
             self._offer(self.poses.camera_info(stamp, test=self.sequence.is_test(stamp)))
         return take
 
@@ -156,10 +165,36 @@ class RenderNode(Node):
             stamp, pose = codec.stamp_ns(msg), codec.decode_pose(msg)
             if pose is None:
                 raise InputError(f"{topic}: pose at {stamp} ns has NaN/inf values; the frame gets no view of the map")
+            self._watch_clock(topic, stamp)
             if self.sequence.is_test(stamp):
                 return
+            self._frames_in += 1
             self._offer(self.poses.pose(stamp, pose))
         return take
+
+    def _watch_clock(self, topic: str, stamp: int) -> None:
+        try:
+            match = self._jumps.add(topic, stamp, None)
+        except StampRejected:
+            return  # a repeated or stray stamp: the keyframe checks judge the frame itself
+        if match is not None and match.jump is not None:
+            self._time_jump(match.jump)
+
+    def _time_jump(self, jump: TimeJump) -> None:
+        """The keyframe selection starts again; with reset_map the keyframes kept so far are dropped (announced, so
+        the refine and trainer nodes delete them too)."""
+        with self._lock:
+            self.poses = PoseMatcher()
+            self.selector = KeyframeSelector(self.selector.cfg)
+            dropped = self.scheduler.time_jump(drop=self.faults.reset_map)
+            for old in dropped:
+                self.store.drop(old)
+                self._drop_pub.publish(rc.stamp_header(old, "drop"))
+            self._save_state()
+        kept = f"{len(dropped)} keyframes dropped" if self.faults.reset_map else \
+            f"{len(self.scheduler.keyframes)} keyframes kept"
+        self.get_logger().warning(f"{jump.describe()}: keyframe selection restarted, {kept} "
+                                  f"(on_time_jump {self.faults.on_time_jump})")
 
     def _offer(self, offers: Iterator[Offer]) -> None:
         """Adapt frames for the keyframe selector, in the order PoseMatcher gives them."""
@@ -172,12 +207,16 @@ class RenderNode(Node):
     def _offer_locked(self, stamp: int, pose: np.ndarray | None) -> None:
         if stamp <= self.scheduler.last_stamp:
             raise InputError(f"frame at {stamp} ns is not newer than the last keyframe; skipped")
+        self._offers += 1
         if not self.selector.offer(pose):
             return
         arrays = {"camera": self.intrinsics.to_array()}
         if pose is not None:
             arrays["pose"] = pose
         self.store.put_many(stamp, arrays)
+        if stamp in self.scheduler.keyframes:  # taken again after a time jump (keep_map): announced again only
+            self._keyframe_pub.publish(rc.stamp_header(stamp, "adapt"))
+            return
         dropped = self.scheduler.add_keyframe(stamp, self.sequence.room_of(stamp))
         for old in dropped:
             self.store.drop(old)

@@ -35,7 +35,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, rounds
+from uda_ros.graph import TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, faults, rounds
 from uda_ros.graph.sync import StampRejected
 from uda_ros.graph.transfer import ChunkHeader, split
 from uda_ros.io import image_codec as codec
@@ -251,6 +251,30 @@ def declare_fields(node: Node, config_cls: type, descriptions: Mapping[str, str]
         else:
             values[name] = declare(node, name, default, text)
     return values
+
+
+def declare_faults(node: Node, names: tuple[str, ...] = tuple(faults.PARAMETERS)) -> faults.FaultConfig:
+    """The FaultConfig fields `names` as parameters (on_time_jump: the player, mapping, render, refine and trainer
+    nodes; stall_s: those that watch for stalls); the others keep their defaults."""
+    try:
+        return faults.FaultConfig(**declare_fields(node, faults.FaultConfig,
+                                                   {n: faults.PARAMETERS[n] for n in names}))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def watch_stall(node: Node, stage: str, stall_s: float, counts: Callable[[], tuple[int, int, str]],
+                period_s: float = 2.0) -> faults.StallWatch:
+    """Checks every period_s whether the stage is stalled (counts: inputs, outputs, why so) and logs when a stall
+    starts or ends; the watch's `stalled` is the reason, for the node's progress."""
+    watch = faults.StallWatch(stage, stall_s)
+
+    def tick() -> None:
+        if (line := watch.check(*counts())) is not None:
+            (node.get_logger().warning if watch.stalled else node.get_logger().info)(line)
+
+    node.create_timer(period_s, tick)
+    return watch
 
 
 def color_input(transport: str, raw_topic: str, compressed_topic: str) -> tuple[str, str]:

@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from rclpy.node import Node
 
 from uda_ros.constants import TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_PREDICTION
@@ -74,7 +75,7 @@ class SegmentationNode(Node):
         self.get_logger().info(f"model {self.model_path} on {device}")
 
         self._warn = rc.WarnOnce(self)
-        self._frames: KeepLatest[tuple[str, str, bytes, float]] = KeepLatest()
+        self._frames: KeepLatest[tuple[str, codec.Msg, np.ndarray | None, float]] = KeepLatest()
         self._updates: KeepLatest[_Update] = KeepLatest()
         self._models_dir = run_dir / "segmentation" / "models"
         self._assembler = Assembler(int(max_mb * 2**20), transfer_timeout, log=self.get_logger().info)
@@ -88,10 +89,9 @@ class SegmentationNode(Node):
                          threading.Thread(target=self._swap_loop, daemon=True)]
         for w in self._workers:
             w.start()
-        self.create_subscription(
-            rc.ros_type(msgtype), topic,
-            rc.guarded(self, self._warn, topic, lambda raw: self._frames.put((topic, msgtype, raw, time.monotonic()))),
-            qos, raw=True)
+        self.create_subscription(rc.ros_type(msgtype), topic,
+                                 rc.guarded(self, self._warn, topic, self._on_color(topic, msgtype)), qos, raw=True)
+        self._update_topic = update_topic
         self.create_subscription(rc.ros_type(codec.STRING), update_topic,
                                  rc.guarded(self, self._warn, update_topic, self._on_update), rc.latched_qos(), raw=True)
         self.create_subscription(rc.ros_type(rc.CHUNK), self._chunks_topic,
@@ -103,11 +103,32 @@ class SegmentationNode(Node):
                                                    "segment_s": round(self.segment_s, 2),
                                                    "model_sha256": self.model_sha256})
 
+    def _on_color(self, topic: str, msgtype: str):
+        def take(raw: bytes) -> None:
+            # Checked here, not in the worker: a malformed frame must not displace a good one from KeepLatest. A raw
+            # image decodes to a view of the message (cheap); a compressed one's pixels are decoded in the worker.
+            msg = rc.decode(raw, msgtype, topic)
+            if msgtype == codec.IMAGE:
+                rgb = codec.decode_color(msg, topic)
+            elif codec.compressed_kind(msg.format) is None:
+                raise InputError(f"{topic}: compressed image format {msg.format!r} is not supported (jpeg or png)")
+            else:
+                rgb = None
+            self._frames.put((topic, msg, rgb, time.monotonic()))
+        return take
+
     def _on_update(self, raw: bytes) -> None:
-        path = rc.decode(raw, codec.STRING, "model update").data
-        if not path or Path(path) == self.model_path:
-            return
-        if Path(path).is_file():
+        topic = self._update_topic
+        path = rc.decode(raw, codec.STRING, topic).data
+        try:
+            if not path or Path(path) == self.model_path:
+                return
+            here = Path(path).is_file()
+        except (OSError, ValueError) as exc:  # e.g. a name too long for the file system, or a NUL byte in it
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise InputError(f"{topic}: {path[:60]!r}{'...' if len(path) > 60 else ''} ({len(path)} characters) is "
+                             f"not a usable path ({type(exc).__name__}: {why}); the current model stays") from None
+        if here:
             self._updates.put(_Update(Path(path)))
         else:
             self.get_logger().info(f"{path} is not on this host; its bytes come on {self._chunks_topic}")
@@ -141,10 +162,9 @@ class SegmentationNode(Node):
             item = self._frames.get(timeout=0.5)
             if item is None:
                 continue
-            topic, msgtype, raw, received = item
+            topic, msg, rgb, received = item
             try:
-                msg = rc.decode(raw, msgtype, topic)
-                rgb = codec.decode_color(msg, topic)
+                rgb = codec.decode_color(msg, topic) if rgb is None else rgb
                 t0 = time.perf_counter()
                 labels = self.predictor.predict(rgb)
                 self.segment_s += time.perf_counter() - t0

@@ -96,6 +96,7 @@ class TrainerNode(Node):
         qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
+        self.faults = rc.declare_faults(self)
         self.color_topic, color_type = rc.color_input(transport, color_topic, compressed_topic)
 
         from uda_ros.graph.transfer import file_sha256
@@ -128,6 +129,8 @@ class TrainerNode(Node):
         self._warn = rc.WarnOnce(self)
         self._nodes: dict[str, dict] = {}  # the other nodes' latest /uda/status
         self._deployed: str | None = None  # SHA-256 of the model the segmentation node is to run (None: no round yet)
+        self._arrived = 0  # keyframe announcements and test colour heard, for the stall check
+        self._stall = rc.watch_stall(self, "trainer frames", self.faults.stall_s, self._stall_counts)
 
         self._status_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS, rc.latched_qos())
         self._update_pub = self.create_publisher(rc.ros_type(codec.STRING), update_topic, rc.latched_qos())
@@ -201,15 +204,30 @@ class TrainerNode(Node):
             msg = rc.decode(raw, msgtype, topic)
             stamp, value = rc.stamp_of(msg), None if decoder is None else decoder(msg, topic)
             test = self.sequence.is_test(stamp)
+            self._arrived += topic == TOPIC_KEYFRAME or (test and topic == self.color_topic)
             if test and topic in (self.color_topic, self.gt_topic):
                 match, store = self.test_sync.add(topic, stamp, value), self.test
             elif not test:
+                if topic not in self.keyframe_sync.topics:
+                    raise InputError(f"{topic}: message at {stamp} ns for an adapt frame, but {TOPIC_SEQUENCE} says "
+                                     "the sequence has no ground truth; skipped")
                 match, store = self.keyframe_sync.add(topic, stamp, value), self.frames
             else:
                 return
             if match is not None:
+                for line in match.warnings:
+                    self._warn(topic, line)
+                if match.jump is not None:
+                    # Frames are stored by stamp: a replayed frame replaces itself; the render node drops the
+                    # keyframes of before the jump with reset_map.
+                    self.get_logger().warning(f"{match.jump.describe()}: {'test' if test else 'keyframe'} sync "
+                                              f"restarted (on_time_jump {self.faults.on_time_jump})")
                 store.put_many(match.stamp_ns, {names[t]: v for t, v in match.items.items() if t in names})
         return take
+
+    def _stall_counts(self) -> tuple[int, int, str]:
+        k, t = self.keyframe_sync.stats, self.test_sync.stats
+        return self._arrived, k.matched + t.matched, f"keyframes: {k.describe()}; test frames: {t.describe()}"
 
     def _on_label(self, name: str, topic: str):
         def take(raw: bytes) -> None:
@@ -319,7 +337,8 @@ class TrainerNode(Node):
                                  report_dir=self.run_dir if rnd.final else self.record.dir(rnd.index), config=config,
                                  stage_timing=stage_seconds(progress), log=self.get_logger().info,
                                  on_start=self._start_training, sequence=self.sequence, test_bag=self.test_bag,
-                                 source_frames=self.source_frames, rehearsal=self.rehearsal)
+                                 source_frames=self.source_frames, rehearsal=self.rehearsal,
+                                 lost=int(progress.get("bag_player_node", {}).get("lost", 0)))
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")
@@ -351,7 +370,8 @@ class TrainerNode(Node):
         fields = {"state": self._state, "round": self._state_round, **self._round_summary,
                   # run_graph.sh stops the trainer only once the segmentation node, wherever it runs, has its model.
                   "sha256": self._deployed,
-                  "segmentation_sha256": self._nodes.get("segmentation_node", {}).get("model_sha256")}
+                  "segmentation_sha256": self._nodes.get("segmentation_node", {}).get("model_sha256"),
+                  "stall": self._stall.stalled}
         if self._state == "training" and self._training is not None:
             fields.update(self._training.fields())
         return fields

@@ -80,7 +80,8 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
 
     test_frames: (rgb, ground truth[, group]) tuples, n_test of them (for the figure's spacing); frames
     that name a group are also scored per group (outcome.evaluation.groups). frames: the
-    caller's counts ("adapt", "integrated"); config: what the report's config records besides cfg;
+    caller's counts ("adapt", "integrated", and "lost": frames the node graph gave up on); config: what the
+    report's config records besides cfg;
     stage_timing: the caller's stages before this (segment, integrate, render, refine), timed from
     `started` (perf_counter; default now) to the end for timing_s.total.
 
@@ -137,7 +138,7 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
         per_class["adapted"] = evaluation.per_class
     report["per_class"] = per_class
     report["frames"] = {"adapt": frames["adapt"], "test": evaluation.frames, "integrated": frames["integrated"],
-                        "scored": len(data.gts) if data.scored else 0}
+                        "scored": len(data.gts) if data.scored else 0, "lost": frames.get("lost", 0)}
     known = [(h, g) for h, g in zip(data.hits, data.gts, strict=True) if h is not None] if data.hits else []
     if known:
         report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in known], [g for _, g in known])}

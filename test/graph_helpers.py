@@ -117,12 +117,13 @@ def small_sim_bag(tmp_path_factory, seed: int, frames: int) -> Path:
 
 
 def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int,
-                 options: tuple[str, ...] = ()) -> tuple[Path, Path, str]:
-    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE and `options`; asserts it succeeded;
-    (run dir, recording, its standard output)."""
+                 options: tuple[str, ...] = (), *, domain: int | None = None,
+                 record: bool = True) -> tuple[Path, Path, str]:
+    """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE and `options` (in `domain`, default a
+    private one; recorded unless record is False); asserts it succeeded; (run dir, recording, its standard output)."""
     run, rec = tmp_path / "graph", tmp_path / "recorded"
-    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
-    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(bag), "--out", str(run), "--record", str(rec),
+    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(domain or private_domain())}
+    cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(bag), "--out", str(run), *(("--record", str(rec)) if record else ()),
            "--timeout", str(timeout), *options] + [a for p in params for a in ("-p", p)]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 300)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted((run / "logs").glob("*.log")))

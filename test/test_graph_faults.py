@@ -76,6 +76,14 @@ def test_the_sync_stats_say_why_no_frame_came_out():
     assert sync.stats.describe() == "1 late"
 
 
+def test_a_json_object_without_the_fields_of_a_sequence_is_no_sequence_description():
+    from uda_ros.graph.rounds import SequenceInfo
+
+    for text in ('{"round": -1, "state": 7}', '{"node": 5}', "{}"):
+        with pytest.raises(ValueError, match="not a sequence description: no 'source'"):
+            SequenceInfo.from_json(text)
+
+
 def test_after_a_time_jump_the_scheduler_takes_older_keyframes_and_reset_map_drops_the_kept_ones():
     sched = RoundScheduler(RoundConfig())
     for s in (10, 20, 30):

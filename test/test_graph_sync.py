@@ -158,8 +158,15 @@ def test_sync_a_far_future_stamp_is_dropped_with_one_warning_after_capacity_matc
     for k in range(2, 12):
         sync.add(A, S + k * FRAME, k)
         warnings += sync.add(B, S + k * FRAME, k).warnings
-    assert len(warnings) == 1 and A in warnings[0] and str(FAR["future"]) in warnings[0]
+    assert len(warnings) == 1 and warnings[0][0] == A and warnings[0][1].startswith(f"{A}: stamp {FAR['future']} ns")
     assert sync.stats.rejected[REJECT_AHEAD] == 1 and sync.pending() == {A: 0, B: 0}
+
+
+def test_sync_stray_stamps_before_the_first_frame_do_not_push_it_out():
+    sync = ExactStampSync([A, B], capacity=5)
+    for k in range(20):  # a fuzzer (or a broken driver) before the walk starts: nothing to judge them by yet
+        sync.add(A, FAR["future"] + k, "bogus")
+    assert _walk(sync, [A, B], 10) == [S + k * FRAME for k in range(10)]
 
 
 def test_sync_many_bad_stamps_stay_bounded_and_real_frames_match():
@@ -168,6 +175,14 @@ def test_sync_many_bad_stamps_stay_bounded_and_real_frames_match():
     matched = _walk(sync, [A, B], 60, bogus=bogus)
     assert matched == [S + k * FRAME for k in range(60)]
     assert max(sync.pending().values()) <= 2 * sync.capacity
+
+
+def test_sync_stamps_held_ahead_stay_bounded_while_no_frame_matches():
+    sync = ExactStampSync([A, B], capacity=5)
+    _walk(sync, [A, B], 2)
+    for k in range(50):  # after the walk: only stray stamps arrive
+        sync.add(A, FAR["future"] + k, "bogus")
+    assert sync.pending()[A] == 5 and sync.stats.rejected[REJECT_AHEAD] == 45
 
 
 def test_sync_a_stamp_far_ahead_that_completes_is_a_frame():

@@ -149,7 +149,7 @@ def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, rando
     assert "/camera/color/image_raw: not a valid sensor_msgs/msg/Image message" in text, text
     assert "/camera/depth/image_raw: frame at 4000000000 ns not integrated" in text, text
     assert "/camera/pose: pose at 5000000000 ns has NaN/inf values" in text, text
-    assert "/camera/depth/image_raw: stamp 500000000 ns is older than the previous stamp" in text, text
+    assert "/camera/depth/image_raw: stamp 500000000 ns is older than the frames matched up to" in text, text
     assert "Traceback" not in seg + mapping
 
 

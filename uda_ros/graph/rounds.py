@@ -117,8 +117,11 @@ class SequenceInfo:
     def from_json(cls, text: str) -> "SequenceInfo":
         """Raises ValueError for text that is not a sequence description (types checked: e.g. "[1, 2]" is none)."""
         try:
+            # The player always writes every field: an object without them (e.g. {"round": -1}) is no description,
+            # and taken as one it would turn every node's test split off.
             data = json_object(text, {"source": str, "frames": int, "adapt_frames": int, "test_start_ns": int,
-                                      "has_semantic_gt": bool, "has_instance_gt": bool, "rooms": list})
+                                      "has_semantic_gt": bool, "has_instance_gt": bool, "rooms": list},
+                               required=("source", "frames", "adapt_frames"))
             rooms = data.get("rooms") or []
             if not all(isinstance(r, list) and len(r) == 2 and all(_is_count(v) for v in r) for r in rooms):
                 raise ValueError("rooms must be [first stamp, room] pairs of integers >= 0")

@@ -57,12 +57,12 @@ class Match:
     """All parts of one stamp: every required topic, and the optional ones that had arrived.
 
     jump: set on the first frame of a new timeline. warnings: stamps held aside that this match gave up on,
-    one line each, for the node to log."""
+    (topic, line) each, for the node to log."""
 
     stamp_ns: int
     items: dict[str, Any]
     jump: TimeJump | None = None
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass
@@ -88,7 +88,7 @@ class SyncStats:
 class ExactStampSync:
     """Buffers messages per topic, keyed by stamp, and emits a Match when all required topics have a stamp.
 
-    capacity bounds each topic's buffer; beyond it the topic's oldest stamp is evicted (with its
+    capacity bounds each topic's buffer; beyond it the topic's longest-waiting stamp is evicted (with its
     parts on every other topic) and counted in stats.dropped. Stamps held aside far ahead and the
     parts behind the watermark are bounded by capacity too. Not thread-safe: call from one thread.
     """
@@ -138,8 +138,12 @@ class ExactStampSync:
         buf = self._buffers[topic]
         buf[stamp_ns] = item
         near = [s for s in buf if not self._is_ahead(s)]
+        if len(near) < len(buf) - self.capacity:  # held ahead, bounded too even while no frame matches
+            self._drop_ahead(next(s for s in buf if self._is_ahead(s)))
         if len(near) > self.capacity:
-            self._evict(min(near))
+            # The one that waited longest, not the smallest stamp: before the first match there is no watermark
+            # to hold stray stamps aside by, and stray ones that came early must not push the real frames out.
+            self._evict(near[0])
         if all(stamp_ns in self._buffers[t] for t in self.required):
             return self._match(stamp_ns)
         return None
@@ -205,7 +209,7 @@ class ExactStampSync:
             self._recent.pop(self._recent_order.popleft(), None)
         return Match(stamp_ns, items, warnings=self._age_ahead())
 
-    def _age_ahead(self) -> tuple[str, ...]:
+    def _age_ahead(self) -> tuple[tuple[str, str], ...]:
         """One more match below each stamp held ahead; those that reached `capacity` are dropped, a line each."""
         held = {s for buf in self._buffers.values() for s in buf if self._is_ahead(s)}
         self._ahead_age = {s: self._ahead_age.get(s, 0) + 1 for s in held}
@@ -214,8 +218,9 @@ class ExactStampSync:
         warnings = []
         for s in [s for s, age in self._ahead_age.items() if age >= self.capacity]:
             topics = self._drop_ahead(s)
-            warnings.append(f"{', '.join(topics)}: stamp {s} ns, {(s - self._watermark) / 1e9:.0f} s ahead of the "
-                            f"frames, never completed ({self.capacity} frames below it matched); dropped")
+            warnings.append((topics[0], f"{', '.join(topics)}: stamp {s} ns, {(s - self._watermark) / 1e9:.0f} s ahead "
+                                        f"of the frames, never completed ({self.capacity} frames below it matched); "
+                                        "dropped"))
         return tuple(warnings)
 
     def _drop_ahead(self, stamp_ns: int) -> list[str]:

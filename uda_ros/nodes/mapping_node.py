@@ -112,8 +112,8 @@ class MappingNode(Node):
                 value = decoder(msg, topic)
             match = self.sync.add(topic, codec.stamp_ns(msg), value)
             if match is not None:
-                for line in match.warnings:
-                    self._warn(topic, line)
+                for held, line in match.warnings:
+                    self._warn(held, line)
                 if match.jump is not None:
                     self._time_jump(match.jump)
                 self._integrate(match.stamp_ns, match.items)

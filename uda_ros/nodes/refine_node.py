@@ -127,8 +127,8 @@ class RefineNode(Node):
             self.announced += topic == TOPIC_KEYFRAME
             match = self.sync.add(topic, stamp, None if decoder is None else decoder(msg, topic))
             if match is not None:
-                for line in match.warnings:
-                    self._warn(topic, line)
+                for held, line in match.warnings:
+                    self._warn(held, line)
                 if match.jump is not None:
                     # The keyframes stored stay until the render node drops them (it does with reset_map).
                     self.get_logger().warning(f"{match.jump.describe()}: keyframe sync restarted "

@@ -124,7 +124,8 @@ class RenderNode(Node):
         self.create_subscription(rc.ros_type(codec.POSE_STAMPED), pose_topic,
                                  rc.guarded(self, self._warn, pose_topic, self._on_pose(pose_topic)), qos, raw=True)
         stall = rc.watch_stall(self, "keyframe selection", self.faults.stall_s,
-                               lambda: (self._frames_in, self._offers, "poses and camera_info do not pair up"))
+                               lambda: (self._frames_in, self._offers,
+                                        f"camera_info and pose: {self._jumps.stats.describe()}"))
         self._write_progress = rc.report_progress(self, run_dir, lambda: {
             "stall": stall.stalled,
             "keyframes": len(self.scheduler.keyframes), "rendered": self.rendered, "render_s": round(self.render_s, 2),

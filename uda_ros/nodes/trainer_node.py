@@ -204,7 +204,9 @@ class TrainerNode(Node):
             msg = rc.decode(raw, msgtype, topic)
             stamp, value = rc.stamp_of(msg), None if decoder is None else decoder(msg, topic)
             test = self.sequence.is_test(stamp)
-            self._arrived += topic == TOPIC_KEYFRAME or (test and topic == self.color_topic)
+            # Test colour counts only where ground truth comes to complete it.
+            self._arrived += topic == TOPIC_KEYFRAME or (test and topic == self.color_topic
+                                                         and self.sequence.has_semantic_gt)
             if test and topic in (self.color_topic, self.gt_topic):
                 match, store = self.test_sync.add(topic, stamp, value), self.test
             elif not test:
@@ -215,8 +217,8 @@ class TrainerNode(Node):
             else:
                 return
             if match is not None:
-                for line in match.warnings:
-                    self._warn(topic, line)
+                for held, line in match.warnings:
+                    self._warn(held, line)
                 if match.jump is not None:
                     # Frames are stored by stamp: a replayed frame replaces itself; the render node drops the
                     # keyframes of before the jump with reset_map.

@@ -130,10 +130,10 @@ class BagPlayerNode(Node):
         self._round_over = threading.Event()
         if self.pause_for_rounds:
             self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND,
-                                     rc.guarded(self, self._warn, TOPIC_ROUND, self._on_round), rc.latched_qos(), raw=True)
+                                     rc.guarded(self, self._warn, TOPIC_ROUND, self._on_round), rc.state_qos(), raw=True)
             self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS,
                                      rc.guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_round_status),
-                                     rc.latched_qos(), raw=True)
+                                     rc.state_qos(), raw=True)
         self.get_logger().info(f"{bag}: {len(stamps)} frames, {self.sequence.adapt_frames} adapt, test from "
                                f"{self.sequence.test_start_ns} ns" + (f"; resuming after {self.resume_after} ns"
                                                                       if self.resume_after >= 0 else ""))

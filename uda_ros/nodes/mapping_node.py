@@ -75,7 +75,7 @@ class MappingNode(Node):
         self._mesh = self.create_publisher(rc.ros_type(rc.MARKER), TOPIC_MAP_MESH, rc.latched_qos())
         self.create_service(rc.ros_type(rc.TRIGGER), SERVICE_MAP_SNAPSHOT, self._on_snapshot)
         self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
-                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.latched_qos(), raw=True)
+                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.state_qos(), raw=True)
         self.create_subscription(rc.ros_type(codec.CAMERA_INFO), info_topic,
                                  rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
         for topic, decoder, msgtype in ((self.depth_topic, codec.decode_depth, codec.IMAGE),

@@ -91,7 +91,7 @@ class RefineNode(Node):
                       for n in self.refiners}
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
             rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, fn), q, raw=True)
-        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.latched_qos())
+        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.state_qos())
         sub(codec.CAMERA_INFO, info_topic, self._on_info(info_topic))
         sub(color_type, self.color_topic, self._on_part(self.color_topic, color_type, codec.decode_color))
         sub(codec.IMAGE, depth_topic, self._on_part(depth_topic, codec.IMAGE, codec.decode_depth))

@@ -115,9 +115,9 @@ class RenderNode(Node):
         self._snapshot_client = self.create_client(rc.ros_type(rc.TRIGGER), SERVICE_MAP_SNAPSHOT)
         self.create_service(rc.ros_type(rc.TRIGGER), SERVICE_ADAPT, self._on_adapt)
         self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
-                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.latched_qos(), raw=True)
+                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.state_qos(), raw=True)
         self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS,
-                                 rc.guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_status), rc.latched_qos(),
+                                 rc.guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_status), rc.state_qos(),
                                  raw=True)
         self.create_subscription(rc.ros_type(codec.CAMERA_INFO), info_topic,
                                  rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)

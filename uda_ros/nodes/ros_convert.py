@@ -213,6 +213,13 @@ def latched_qos(depth: int = 1) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def state_qos() -> QoSProfile:
+    """A subscription to a latched state topic (/uda/sequence, /uda/round, ...): each latched publisher it matches
+    delivers its last message at once, so with a second one on the domain (a stray or restarted participant) a
+    depth of 1 could lose the graph's own message to the other's."""
+    return latched_qos(10)
+
+
 def chunk_qos() -> QoSProfile:
     """A subscription to a FilePublisher: every chunk kept until taken, however many the file has (KEEP_LAST would
     drop the oldest of a burst that outruns the callback, and the transfer would never complete)."""
@@ -270,8 +277,14 @@ def watch_stall(node: Node, stage: str, stall_s: float, counts: Callable[[], tup
     watch = faults.StallWatch(stage, stall_s)
 
     def tick() -> None:
-        if (line := watch.check(*counts())) is not None:
-            (node.get_logger().warning if watch.stalled else node.get_logger().info)(line)
+        line = watch.check(*counts())
+        if line is None:
+            return
+        # Separate calls: rclpy refuses one call site logging at two severities.
+        if watch.stalled:
+            node.get_logger().warning(line)
+        else:
+            node.get_logger().info(line)
 
     node.create_timer(period_s, tick)
     return watch

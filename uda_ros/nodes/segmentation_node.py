@@ -93,7 +93,7 @@ class SegmentationNode(Node):
                                  rc.guarded(self, self._warn, topic, self._on_color(topic, msgtype)), qos, raw=True)
         self._update_topic = update_topic
         self.create_subscription(rc.ros_type(codec.STRING), update_topic,
-                                 rc.guarded(self, self._warn, update_topic, self._on_update), rc.latched_qos(), raw=True)
+                                 rc.guarded(self, self._warn, update_topic, self._on_update), rc.state_qos(), raw=True)
         self.create_subscription(rc.ros_type(rc.CHUNK), self._chunks_topic,
                                  rc.guarded(self, self._warn, self._chunks_topic, self._on_chunk), rc.chunk_qos(),
                                  raw=True)

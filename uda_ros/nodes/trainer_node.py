@@ -142,8 +142,8 @@ class TrainerNode(Node):
         self._resume_round()
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
             rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, fn), q, raw=True)
-        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.latched_qos())
-        sub(codec.STRING, TOPIC_ROUND, self._on_round, rc.latched_qos())
+        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.state_qos())
+        sub(codec.STRING, TOPIC_ROUND, self._on_round, rc.state_qos())
         sub(codec.STRING, TOPIC_NODE_STATUS, self._on_node_status, rc.latched_qos(100))
         sub(color_type, self.color_topic, self._on_frame_part(self.color_topic, color_type, codec.decode_color))
         sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))

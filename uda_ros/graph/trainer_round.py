@@ -275,7 +275,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
     model on the test frames of the rooms seen so far and not yet entered (sequence.rooms) and on
     source_frames; the final round's report lists every round's entry when there were several. With
     test_bag, every round is scored on that bag read from disk (its rooms from its sim.json) instead of
-    the test frames received so far.
+    the test frames received so far. lost: the frames the player gave up on (report.json frames.lost).
     """
     from uda_ros.models.predictor import Predictor
     from uda_ros.pipeline.stages import evaluate_models

@@ -275,7 +275,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
                 on_start: Callable[[Sequence[str], int], Callable[[str, int], None]] | None = None,
                 sequence: SequenceInfo = SequenceInfo(), test_bag: Path | None = None,
                 source_frames: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> TrainedRound:
+                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = (), lost: int = 0) -> TrainedRound:
     """Runs one graph round with pipeline.round.run_round and writes its report into report_dir.
 
     Checkpoints go to the round's directory: one that exists is loaded instead of retrained, and an
@@ -286,7 +286,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
     model on the test frames of the rooms seen so far and not yet entered (sequence.rooms) and on
     source_frames; the final round's report lists every round's entry when there were several. With
     test_bag, every round is scored on that bag read from disk (its rooms from its sim.json) instead of
-    the test frames received so far.
+    the test frames received so far. lost: the frames the player gave up on (report.json frames.lost).
     """
     from uda_ros.models.predictor import Predictor
     from uda_ros.pipeline.stages import evaluate_models
@@ -309,7 +309,7 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
     inputs = {"bag": config.get("bag"), "test_bag": test_bag, "model": config.get("model")}
     outcome = run_round(
         data, pairs, n_test, source_model, cfg, strategies=strategies,
-        frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated},
+        frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated, "lost": lost},
         config={**cfg.to_dict(), **run_config},
         settings={"command": "graph", **{k: v for k, v in run_config.items() if k not in (*inputs, "map_snapshot")}},
         inputs=inputs,

@@ -35,7 +35,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, rounds
+from uda_ros.graph import TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, faults, rounds
 from uda_ros.graph.sync import StampRejected
 from uda_ros.graph.transfer import ChunkHeader, split
 from uda_ros.io import image_codec as codec
@@ -213,6 +213,13 @@ def latched_qos(depth: int = 1) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def state_qos() -> QoSProfile:
+    """A subscription to a latched state topic (/uda/sequence, /uda/round, ...): each latched publisher it matches
+    delivers its last message at once, so with a second one on the domain (a stray or restarted participant) a
+    depth of 1 could lose the graph's own message to the other's."""
+    return latched_qos(10)
+
+
 def chunk_qos() -> QoSProfile:
     """A subscription to a FilePublisher: every chunk kept until taken, however many the file has (KEEP_LAST would
     drop the oldest of a burst that outruns the callback, and the transfer would never complete)."""
@@ -251,6 +258,36 @@ def declare_fields(node: Node, config_cls: type, descriptions: Mapping[str, str]
         else:
             values[name] = declare(node, name, default, text)
     return values
+
+
+def declare_faults(node: Node, names: tuple[str, ...] = tuple(faults.PARAMETERS)) -> faults.FaultConfig:
+    """The FaultConfig fields `names` as parameters (on_time_jump: the player, mapping, render, refine and trainer
+    nodes; stall_s: those that watch for stalls); the others keep their defaults."""
+    try:
+        return faults.FaultConfig(**declare_fields(node, faults.FaultConfig,
+                                                   {n: faults.PARAMETERS[n] for n in names}))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def watch_stall(node: Node, stage: str, stall_s: float, counts: Callable[[], tuple[int, int, str]],
+                period_s: float = 2.0) -> faults.StallWatch:
+    """Checks every period_s whether the stage is stalled (counts: inputs, outputs, why so) and logs when a stall
+    starts or ends; the watch's `stalled` is the reason, for the node's progress."""
+    watch = faults.StallWatch(stage, stall_s)
+
+    def tick() -> None:
+        line = watch.check(*counts())
+        if line is None:
+            return
+        # Separate calls: rclpy refuses one call site logging at two severities.
+        if watch.stalled:
+            node.get_logger().warning(line)
+        else:
+            node.get_logger().info(line)
+
+    node.create_timer(period_s, tick)
+    return watch
 
 
 def color_input(transport: str, raw_topic: str, compressed_topic: str) -> tuple[str, str]:

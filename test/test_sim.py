@@ -247,7 +247,10 @@ def test_reprojection_lands_on_consistent_labels(target_frames):
 def test_domains_differ_in_appearance_but_not_in_layout():
     src = build_scene(SimConfig(domain="source", seed=4))
     tgt = build_scene(SimConfig(domain="target", seed=4))
-    count = lambda scene: Counter(o.cls for o in scene.room.objects if o.cls != NYU40_ID["books"])
+
+    def count(scene):
+        return Counter(o.cls for o in scene.room.objects if o.cls != NYU40_ID["books"])
+
     cs, ct = count(src), count(tgt)
     shared = sum((cs & ct).values())
     assert shared / max(sum(cs.values()), sum(ct.values())) > 0.8

@@ -85,10 +85,10 @@ def vote_neighbour_major(lab: np.ndarray, weights: np.ndarray) -> np.ndarray:
     mixed = np.flatnonzero((hi != lo) & (hi > 0))
     if mixed.size == 0:
         return out
-    lm, h, l = lab[:, mixed], hi[mixed], lo[mixed]
+    lm, h, low = lab[:, mixed], hi[mixed], lo[mixed]
     wm = weights[:, mixed].astype(np.float32) * (lm > 0)
-    out[mixed] = np.where((wm * (lm == l)).sum(0) >= (wm * (lm == h)).sum(0), l, h)
-    many = np.flatnonzero(((lm != h) & (lm != l) & (lm > 0)).any(0))
+    out[mixed] = np.where((wm * (lm == low)).sum(0) >= (wm * (lm == h)).sum(0), low, h)
+    many = np.flatnonzero(((lm != h) & (lm != low) & (lm > 0)).any(0))
     if many.size:
         n_bins = int(h[many].max()) + 1
         bins = np.arange(many.size)[None, :] * n_bins + lm[:, many]

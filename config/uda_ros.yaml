@@ -1,4 +1,4 @@
-# Parameters of the uda_ros node graph (ROS 2 parameter-file format). scripts/run_graph.sh passes
+# Parameters of the uda_ros node graph (ROS 2 parameter-file format). `uda-ros graph` (scripts/run_graph.sh) passes
 # this file to every node (--ros-args --params-file) and sets run_dir, bag and output itself.
 # Each node documents its parameters: `<node> --ros-args -p ...`, or see docs/ROBOT.md.
 # Topic names are the contract defaults; remap them (--ros-args -r) or set the *_topic parameters.
@@ -192,3 +192,16 @@ foxglove_bridge_node:              # run_graph.sh --foxglove [PORT]; layout: con
     qos_depth: 2
     qos_reliability: best_effort   # a slow viewer never holds a publisher up
     log_period_s: 10.0
+
+graph_launcher:                    # `uda-ros graph` (scripts/run_graph.sh) itself; no node reads this section
+  ros__parameters:
+    timeout_s: 7200.0              # --timeout's default
+    status_period_s: 10.0          # between two status lines
+    stop_timeout_s: 30.0           # after SIGINT, before a node is killed
+    deploy_wait_s: 60.0            # for the segmentation node to run the last model, after the report
+    forgetting_seeds: [50, 51, 52, 53, 54]   # --rounds-every: held-out source rooms every round is scored on
+    forgetting_frames: 20
+    forgetting_frame_period_s: 1.0 # 20 frames 1 s apart: the room, not one corner of it
+    rehearsal_seeds: [0, 1, 2, 3, 4]         # --source-replay K: source rooms the K frames are picked from, evenly
+    rehearsal_frame_factor: 3      # frames simulated per frame picked: those picked lie 0.3 s apart
+    rehearsal_frame_period_s: 0.1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from pathlib import Path
 
@@ -13,6 +14,17 @@ NODE_CLASSES = {"segmentation_node": "SegmentationNode", "mapping_node": "Mappin
                 "refine_node": "RefineNode", "trainer_node": "TrainerNode", "bag_player_node": "BagPlayerNode",
                 "bag_recorder_node": "BagRecorderNode", "pose_relay_node": "PoseRelayNode",
                 "foxglove_bridge_node": "FoxgloveBridgeNode"}
+
+
+def test_launcher_section_equals_the_launcher_defaults():
+    from uda_ros.graph.launcher import LAUNCHER_SECTION, LauncherParams
+
+    params = yaml.safe_load((ROOT / "config" / "uda_ros.yaml").read_text())[LAUNCHER_SECTION]["ros__parameters"]
+    defaults = LauncherParams()
+    assert sorted(params) == sorted(f.name for f in dataclasses.fields(LauncherParams)), "every setting, once"
+    assert LauncherParams.from_file(ROOT / "config" / "uda_ros.yaml") == defaults
+    for name, value in params.items():
+        assert value == (list(getattr(defaults, name)) if isinstance(value, list) else getattr(defaults, name)), name
 
 
 def test_trainer_parameters_are_the_method_config_defaults():
@@ -35,8 +47,10 @@ def test_yaml_equals_every_nodes_declared_defaults(tmp_path, sim_bag):
     """
     import rclpy
 
+    from uda_ros.graph.launcher import LAUNCHER_SECTION
+
     params = yaml.safe_load((ROOT / "config" / "uda_ros.yaml").read_text())
-    assert set(params) == set(NODE_CLASSES), "config/uda_ros.yaml has a section per node executable"
+    assert set(params) == {*NODE_CLASSES, LAUNCHER_SECTION}, "config/uda_ros.yaml: a section per node, the launcher's"
     given = {"run_dir": str(tmp_path / "run"), "bag": str(sim_bag), "output": str(tmp_path / "rec"), "port": "0"}
     args = ["--ros-args", *[x for k, v in given.items() for x in ("-p", f"{k}:={v}")]]
     rclpy.init(args=args)

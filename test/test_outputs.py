@@ -229,7 +229,6 @@ def test_a_run_that_stopped_before_its_report_is_recognised_by_its_mark(tmp_path
     assert not outputs.owned(run, outputs.RUN)
     outputs.write_marker(run, outputs.RUN_MARKER, kind="run")
     assert outputs.owned(run, outputs.RUN)
-    assert "uda_ros_run" in (Path(__file__).parents[1] / "scripts" / "run_graph.sh").read_text()
 
 
 # --- table ----------------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ import threading
 
 from uda_ros.errors import InputError
 
-SUBCOMMANDS = ("sim", "scannet2bag", "pretrain", "adapt", "table", "info")
+SUBCOMMANDS = ("sim", "scannet2bag", "pretrain", "adapt", "graph", "table", "info")
 
 
 def build_parser() -> argparse.ArgumentParser:

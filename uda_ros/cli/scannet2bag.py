@@ -10,25 +10,13 @@ from __future__ import annotations
 
 import argparse
 
+from uda_ros.cli.argtypes import parse_size, positive_int
 from uda_ros.errors import InputError
 
 HELP = "convert a ScanNet scene (.sens + 2D labels, or an exported scene folder) into a sensor bag"
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """'320x240' -> (320, 240)."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
-    return w, h
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from uda_ros.cli.sim import _positive_int  # here: sim imports parse_size from this module
-
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--sens", metavar="X.sens", help="ScanNet .sens recording (version 4)")
     source.add_argument(
@@ -52,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--size", type=parse_size, default=(320, 240), metavar="WxH", help="output image size (default 320x240)"
     )
     parser.add_argument(
-        "--every", type=_positive_int, default=1, metavar="N",
+        "--every", type=positive_int, default=1, metavar="N",
         help="keep every N-th frame (ScanNet records at 30 Hz; default 1: all), recorded in the bag's metadata",
     )
     parser.add_argument(

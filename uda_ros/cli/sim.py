@@ -14,55 +14,33 @@ from __future__ import annotations
 
 import argparse
 
-from uda_ros.cli.scannet2bag import parse_size
+from uda_ros.cli.argtypes import fraction, non_negative, non_negative_int, parse_size, positive, positive_int
 
 HELP = "write a simulated RGB-D scan of a procedural room (source or target style) as a sensor bag"
-
-
-def _checked(convert, valid, expected: str):
-    """An argparse type: convert the text, then check it, with one message for both failures."""
-
-    def parse(text: str):
-        try:
-            value = convert(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
-        if not valid(value):
-            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
-        return value
-
-    return parse
-
-
-_fraction = _checked(float, lambda v: 0.0 <= v < 1.0, "a number in [0, 1)")
-_non_negative = _checked(float, lambda v: v >= 0, "a number >= 0")
-_positive = _checked(float, lambda v: v > 0, "a number > 0")
-_positive_int = _checked(int, lambda v: v >= 1, "a positive integer")
-_seed = _checked(int, lambda v: v >= 0, "an integer >= 0")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--domain", required=True, choices=("source", "target"),
                         help="visual style: source (pre-training) or target (adaptation)")
-    parser.add_argument("--seed", required=True, type=_seed, metavar="N",
+    parser.add_argument("--seed", required=True, type=non_negative_int, metavar="N",
                         help="room seed; room type = seed %% 5 (bedroom, living room, kitchen, bathroom, office)")
-    parser.add_argument("--rooms", type=_positive_int, default=1, metavar="K",
+    parser.add_argument("--rooms", type=positive_int, default=1, metavar="K",
                         help="rooms of a building walked through one after another, joined by doorways; room 0 is "
                         "the room of --seed (default 1: that room alone)")
-    parser.add_argument("--frames", type=_positive_int, default=300, metavar="N",
+    parser.add_argument("--frames", type=positive_int, default=300, metavar="N",
                         help="frames per sequence, --frame-period apart; about N / K in each room (default 300)")
-    parser.add_argument("--frame-period", type=_positive, default=0.1, metavar="S",
+    parser.add_argument("--frame-period", type=positive, default=0.1, metavar="S",
                         help="seconds between frames along the walk (default 0.1, about every 3rd frame of a 30 Hz "
                         "scan); longer covers more of a room with the same frames")
-    parser.add_argument("--sequences", type=_positive_int, default=1, metavar="N",
+    parser.add_argument("--sequences", type=positive_int, default=1, metavar="N",
                         help="walks through the same room or building; > 1 writes BAGDIR/seq0 .. seq{N-1} (default 1)")
     parser.add_argument("--out", required=True, metavar="BAGDIR",
                         help="rosbag2 directory to write; an existing one is replaced only when this project wrote it")
     parser.add_argument("--force", action="store_true",
                         help="replace what is at --out even when this project did not write it")
-    parser.add_argument("--pose-noise", type=_non_negative, nargs=2, default=(0.0, 0.0), metavar=("METRES", "DEGREES"),
+    parser.add_argument("--pose-noise", type=non_negative, nargs=2, default=(0.0, 0.0), metavar=("METRES", "DEGREES"),
                         help="std of per-frame Gaussian noise on the published poses (default 0 0)")
-    parser.add_argument("--pose-dropout", type=_fraction, default=0.0, metavar="F",
+    parser.add_argument("--pose-dropout", type=fraction, default=0.0, metavar="F",
                         help="fraction of frames published without a pose (default 0)")
     parser.add_argument("--scannet-layout", action="store_true",
                         help="also write the frames in ScanNet's exported layout (color/ depth/ pose/ intrinsic/ "

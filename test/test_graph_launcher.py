@@ -172,3 +172,20 @@ def test_graph_help_starts_without_torch():
                            "print(sorted(m for m in ('torch', 'torchvision', 'open3d', 'rclpy') if m in sys.modules))"],
                           capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
     assert done.returncode == 0 and done.stdout.strip().endswith("[]"), done.stdout + done.stderr
+
+
+def test_the_status_line_reads_the_nodes_counters_and_a_round_is_announced_once(tmp_path, capsys):
+    from uda_ros.graph.progress import write_progress
+
+    now = [50.0]
+    launcher = Launcher(GraphOptions(), LauncherParams(), Plan([], tmp_path, {}, ros_domain.DomainLock(1, None), None),
+                        clock=lambda: now[0])
+    write_progress(tmp_path, "bag_player_node", {"played": 4, "frames": 9})
+    now[0] += 12.7
+    launcher.status()
+    write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "summary": {"adapted": {"mc": 20.0}}})
+    launcher.status()
+    launcher.status()
+    assert capsys.readouterr().out.splitlines() == [
+        "[run_graph] 12 s: played 4/9", "[run_graph] 12 s: played 4/9; trainer: done round 0",
+        "[run_graph] round 0 done: adapted mIoU MC 20.0", "[run_graph] 12 s: played 4/9; trainer: done round 0"]

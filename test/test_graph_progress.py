@@ -1,10 +1,10 @@
-"""The console status line of scripts/run_graph.sh, from the nodes' own counters (uda_ros.graph.progress)."""
+"""The console status line of `uda-ros graph`, from the nodes' own counters (uda_ros.graph.progress)."""
 
-from uda_ros.graph.progress import TrainingProgress, main, read_progress, round_line, status_line, write_progress
+from uda_ros.graph.progress import TrainingProgress, read_progress, round_line, status_line, write_progress
 from uda_ros.pipeline.config import AdaptConfig
 
 
-def test_status_line_names_every_stage_from_the_nodes_counters(tmp_path, capsys):
+def test_status_line_names_every_stage_from_the_nodes_counters(tmp_path):
     assert status_line(read_progress(tmp_path)) == "no node has reported yet"
     write_progress(tmp_path, "bag_player_node", {"played": 40, "frames": 150})
     write_progress(tmp_path, "segmentation_node", {"segmented": 39})
@@ -14,22 +14,22 @@ def test_status_line_names_every_stage_from_the_nodes_counters(tmp_path, capsys)
     (tmp_path / "status" / "trainer_node.json").write_text("{trunc")  # mid-write: left out, not an error
     line = status_line(read_progress(tmp_path))
     assert line == "played 40/150; segmented 39; integrated 38; keyframes 30, rendered 0; refined 0"
-    progress = TrainingProgress.for_round(["mc", "ir_gi"], 8, AdaptConfig())  # 10 and 5 epochs of 8 and 16 images
-    progress.add("mc", 8 * 10)
+    now = [1000.0]
+    progress = TrainingProgress.for_round(["mc", "ir_gi"], 8, AdaptConfig(), clock=lambda: now[0])
+    assert progress.fields()["eta_s"] is None  # nothing trained yet: no rate to go by
+    progress.add("mc", 8 * 10)  # 10 and 5 epochs of 8 and 16 images: 160 in all
     progress.add("ir_gi", 16 * 2 + 4)  # third epoch of ir_gi under way
+    now[0] += 100.0
     fields = progress.fields()
     assert (fields["strategy"], fields["strategy_index"], fields["strategies"], fields["epoch"], fields["epochs"]) == (
         "ir_gi", 2, 2, 3, 5)
-    assert fields["eta_s"] is not None and fields["eta_s"] >= 0
+    assert fields["eta_s"] == 37.9  # 116 images in 100 s, 44 to go
     write_progress(tmp_path, "trainer_node", {"state": "training", "round": 0, **fields})
-    assert "trainer: training round 0, ir_gi (2/2) epoch 3/5, ETA" in status_line(read_progress(tmp_path))
+    assert "trainer: training round 0, ir_gi (2/2) epoch 3/5, ETA 38s" in status_line(read_progress(tmp_path))
     assert round_line(read_progress(tmp_path)) is None
     write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "train_s": 75.0,
                                               "summary": {"adapted": {"pt": 30.0, "ir_gi": 31.25}}})
     assert round_line(read_progress(tmp_path)) == "round 0 done in 1m15s: adapted mIoU PT 30.0, IR_GI 31.2"
-    assert main([str(tmp_path)]) == 0
-    out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("played 40/150") and out[1].startswith("round 0 done")
 
 
 def test_graph_report_names_the_nodes_settings_and_carries_adapts_timing_table(tmp_path):
@@ -59,7 +59,7 @@ def test_graph_report_names_the_nodes_settings_and_carries_adapts_timing_table(t
     assert "![pseudo_labels](pseudo_labels.png)" in md and "![miou](miou.png)" in md
 
 
-def test_a_host_without_the_trainer_sees_the_final_round_through_the_render_node(tmp_path, capsys):
+def test_a_host_without_the_trainer_sees_the_final_round_through_the_render_node(tmp_path):
     from uda_ros.graph.progress import final_state
 
     sha = "ab" * 32
@@ -73,13 +73,11 @@ def test_a_host_without_the_trainer_sees_the_final_round_through_the_render_node
     assert round_line(read_progress(tmp_path)) == "round 0 done"
     write_progress(tmp_path, "segmentation_node", {"segmented": 9, "model_sha256": sha})
     assert final_state(read_progress(tmp_path)) == "done"
-    assert main([str(tmp_path), "--final"]) == 0 and capsys.readouterr().out == "done\n"
     write_progress(tmp_path, "render_node", {"final_round": 1, "trainer": {"round": 1, "state": "failed"}})
     assert final_state(read_progress(tmp_path)) == "failed"
-    assert main([str(tmp_path), "--last"]) == 2
 
 
-def test_the_trainer_knows_when_the_segmentation_node_runs_its_model(tmp_path, capsys):
+def test_the_trainer_knows_when_the_segmentation_node_runs_its_model(tmp_path):
     from uda_ros.graph.progress import deployed
 
     write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "sha256": None, "segmentation_sha256": None})
@@ -89,4 +87,4 @@ def test_the_trainer_knows_when_the_segmentation_node_runs_its_model(tmp_path, c
     assert not deployed(read_progress(tmp_path))
     write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "sha256": "ab" * 32,
                                               "segmentation_sha256": "ab" * 32})
-    assert main([str(tmp_path), "--deployed"]) == 0 and capsys.readouterr().out == "yes\n"
+    assert deployed(read_progress(tmp_path))

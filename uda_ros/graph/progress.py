@@ -1,19 +1,19 @@
-"""What each node of the graph is doing, as one console line (scripts/run_graph.sh prints it every 10 s).
+"""What each node of the graph is doing, as one console line (`uda-ros graph` prints it every 10 s).
 
 Every node writes its own counters to RUN_DIR/status/<node>.json (atomically, every couple of
-seconds); `python -m uda_ros.graph.progress RUN_DIR` reads them and prints one line, and a second one,
-"round K done ...", once the trainer has finished a round (run_graph.sh prints that one once). So the line
-shows the nodes' own state, never a guess from elapsed time, and a node that has not reported yet
-is simply missing from it. On a host without the trainer, the render node's view of it stands in
-(`--final` prints "done" or "failed" once the final round is over there); where the trainer runs,
-`--deployed` prints "yes" once the segmentation node runs the model it published last.
+seconds); the launcher (graph/launcher.py) reads them: status_line is one line over the nodes, round_line
+"round K done ..." once the trainer has finished a round (printed once). So the line shows the nodes' own
+state, never a guess from elapsed time, and a node that has not reported yet is simply missing from it. On
+a host without the trainer, the render node's view of it stands in (final_state: "done" or "failed" once the
+final round is over there); where the trainer runs, deployed() says when the segmentation node runs the
+model it published last.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,23 +46,26 @@ class TrainingProgress:
     """The trainer's position in a round: strategy k of n, epoch e of E, and the round's ETA from the
     images trained so far (every strategy of the round trains the same images per epoch)."""
 
-    def __init__(self, strategies: list[str], epochs: dict[str, int], images_per_epoch: dict[str, int]) -> None:
+    def __init__(self, strategies: list[str], epochs: dict[str, int], images_per_epoch: dict[str, int],
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.strategies = strategies
         self.total = {s: epochs[s] * images_per_epoch[s] for s in strategies}
         self.epochs, self.per_epoch = epochs, images_per_epoch
         self.done = {s: 0 for s in strategies}
         self.current = strategies[0] if strategies else None
-        self._t0 = time.monotonic()
+        self._clock = clock
+        self._t0 = clock()
 
     @classmethod
-    def for_round(cls, strategies: list[str], images: int, cfg: AdaptConfig) -> TrainingProgress:
+    def for_round(cls, strategies: list[str], images: int, cfg: AdaptConfig,
+                  clock: Callable[[], float] = time.monotonic) -> TrainingProgress:
         """Progress of fine-tuning `strategies` on `images` keyframes with cfg's epochs."""
-        # Imported here: run_graph.sh polls this module's main every few seconds, and the method's config pulls in
-        # the refiners (scipy), half a second of imports it does not need.
+        # Imported here: the launcher reads this module's status functions, and the method's config pulls in the
+        # refiners (scipy), half a second of start-up it does not need.
         from uda_ros.pipeline.config import TRAINING_LABELS, epochs_for
 
         return cls(strategies, {s: epochs_for(s, cfg.epochs) for s in strategies},
-                   {s: images * len(TRAINING_LABELS[s]) for s in strategies})
+                   {s: images * len(TRAINING_LABELS[s]) for s in strategies}, clock)
 
     def add(self, strategy: str, images: int) -> None:
         self.current = strategy
@@ -73,7 +76,7 @@ class TrainingProgress:
             return {}
         s = self.current
         done, total = sum(self.done.values()), sum(self.total.values())
-        elapsed = time.monotonic() - self._t0
+        elapsed = self._clock() - self._t0
         return {"strategy": s, "strategy_index": self.strategies.index(s) + 1, "strategies": len(self.strategies),
                 "epoch": min(self.epochs[s], self.done[s] // max(self.per_epoch[s], 1) + 1), "epochs": self.epochs[s],
                 "eta_s": round(elapsed * (total - done) / done, 1) if done else None}
@@ -169,25 +172,3 @@ def deployed(progress: dict[str, dict[str, Any]]) -> bool:
     published last."""
     trainer = progress.get("trainer_node") or {}
     return trainer.get("sha256") is not None and trainer.get("segmentation_sha256") == trainer["sha256"]
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) not in (1, 2) or (len(argv) == 2 and argv[1] not in ("--final", "--deployed")):
-        print("usage: python -m uda_ros.graph.progress RUN_DIR [--final | --deployed]", file=sys.stderr)
-        return 2
-    progress = read_progress(Path(argv[0]))
-    if argv[1:] == ["--final"]:
-        print(final_state(progress) or "")
-        return 0
-    if argv[1:] == ["--deployed"]:
-        print("yes" if deployed(progress) else "")
-        return 0
-    print(status_line(progress))
-    if (line := round_line(progress)) is not None:
-        print(line)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -26,8 +26,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from uda_ros import __version__
 from uda_ros.errors import InputError
 from uda_ros.io.atomic import is_partial_name
+from uda_ros.models.checkpoint_format import written_here
 
 BAG_MARKER = ".uda_ros_bag"
 SEQUENCES_MARKER = ".uda_ros_sequences"
@@ -86,18 +88,13 @@ def is_checkpoint(path: Path) -> bool:
     path = Path(path)
     if not path.is_file() or not zipfile.is_zipfile(path):
         return False
-    import torch
-
-    from uda_ros.models.checkpoint import CHECKPOINT_FORMAT, is_reference_checkpoint
+    import torch  # here: every command checks its --out through this module, most never load a checkpoint
 
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
     except Exception:  # noqa: BLE001 - whatever it is, it is not a checkpoint this project can read
         return False
-    if not isinstance(obj, dict) or not isinstance(obj.get("state_dict"), dict):
-        return False
-    # Ours, or the paper's reference layout as --save-format reference writes it (our meta under "uda_ros").
-    return obj.get("format") == CHECKPOINT_FORMAT or (is_reference_checkpoint(obj) and isinstance(obj.get("uda_ros"), dict))
+    return written_here(obj)
 
 
 #: What `uda-ros table` writes into its directory (uda_ros.eval.table.TABLE_FILES).
@@ -204,8 +201,6 @@ def check_out(
 
 def write_marker(directory: str | os.PathLike, marker: str, **info) -> Path:
     """The mark of this project's output (a small JSON file) in `directory`, written atomically."""
-    from uda_ros import __version__
-
     path = Path(directory) / marker
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps({"written_by": "uda_ros", "version": __version__, **info}) + "\n")

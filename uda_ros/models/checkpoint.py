@@ -37,6 +37,8 @@ from torch import nn
 
 from uda_ros.errors import InputError
 from uda_ros.io.atomic import atomic_path
+from uda_ros.io.outputs import CHECKPOINT, owned_by
+from uda_ros.models.checkpoint_format import CHECKPOINT_FORMAT, REFERENCE_PREFIX, is_reference_checkpoint
 from uda_ros.models.registry import (
     CLASS_LAYOUTS,
     DEFAULT_INPUT_NORM,
@@ -52,8 +54,6 @@ from uda_ros.models.registry import (
     num_outputs,
 )
 
-CHECKPOINT_FORMAT = 1
-REFERENCE_PREFIX = "_model._model."
 REFERENCE_INPUT_NORM = "unit"
 _IGNORED_PREFIXES = ("aux_classifier.",)
 _WRAPPER_PREFIXES = ("model.", "net.", "module.")
@@ -116,8 +116,6 @@ def save_checkpoint(
     }
     if train_state is not None:
         payload["train_state"] = train_state
-    from uda_ros.io.outputs import CHECKPOINT, owned_by
-
     path = Path(path)
     # Replaces only a checkpoint of this project (unless force): never a user's other file or a directory.
     with atomic_path(path, owned=owned_by(CHECKPOINT, force)) as tmp:
@@ -156,8 +154,6 @@ def save_reference_checkpoint(model: nn.Module, path: str | os.PathLike, *, meta
     check_reference_format(getattr(model, "model_name", None), num_outputs(model), input_norm_of(model))
     state = {REFERENCE_PREFIX + k: v.detach().cpu().float().contiguous() for k, v in model.state_dict().items()}
     payload = {"state_dict": state, "epoch": 0, "global_step": 0, "uda_ros": _model_meta(model, meta)}
-    from uda_ros.io.outputs import CHECKPOINT, owned_by
-
     path = Path(path)
     with atomic_path(path, owned=owned_by(CHECKPOINT, force)) as tmp:
         torch.save(payload, tmp)
@@ -266,13 +262,6 @@ class _Unpacked:
     num_classes: int | None  # declared by our format
     meta: dict
     format: str  # "uda_ros", "reference" or "foreign"
-
-
-def is_reference_checkpoint(obj: Any) -> bool:
-    """The paper's layout: a Lightning-style dict whose state_dict keys all start with "_model._model."."""
-    state = obj.get("state_dict") if isinstance(obj, dict) else None
-    return (isinstance(state, dict) and bool(state) and "format" not in obj
-            and all(isinstance(k, str) and k.startswith(REFERENCE_PREFIX) for k in state))
 
 
 def _unpack(obj: Any, source: str) -> _Unpacked:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -164,14 +163,6 @@ def test_the_recorder_stops_last_and_a_node_that_ignores_sigint_is_killed(tmp_pa
     trainer, recorder = (float((tmp_path / n).read_text()) for n in ("trainer_node", RECORDER))
     assert recorder > trainer + 0.25  # SIGINT reached the recorder only once the others had stopped
     assert launcher.procs["mapping_node"].returncode == -9 and not (tmp_path / "mapping_node").exists()
-
-
-def test_graph_help_starts_without_torch():
-    done = subprocess.run([sys.executable, "-c", "import sys\nfrom uda_ros.cli.main import main\ntry:\n"
-                           "    main(['graph', '--help'])\nexcept SystemExit:\n    pass\n"
-                           "print(sorted(m for m in ('torch', 'torchvision', 'open3d', 'rclpy') if m in sys.modules))"],
-                          capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
-    assert done.returncode == 0 and done.stdout.strip().endswith("[]"), done.stdout + done.stderr
 
 
 def test_the_status_line_reads_the_nodes_counters_and_a_round_is_announced_once(tmp_path, capsys):

@@ -7,6 +7,8 @@ when someone moves the import to the top. Imports under `if TYPE_CHECKING:` neve
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "uda_ros"
@@ -100,3 +102,12 @@ def test_no_module_of_the_package_imports_itself_through_others():
     graph = {name: imports(name, path, known) for name, path in known.items()}
     assert sum(map(len, graph.values())) > 100, "the walk sees the package's imports"
     assert cycles(graph) == []
+
+
+def test_uda_ros_help_and_every_subcommands_options_load_without_torch_open3d_or_rclpy():
+    code = ("import sys\nfrom uda_ros.cli.main import SUBCOMMANDS, main\n"
+            "for args in [['--help']] + [[name, '--help'] for name in SUBCOMMANDS]:\n"
+            "    try:\n        main(args)\n    except SystemExit:\n        pass\n"
+            "print(sorted(m for m in ('torch', 'torchvision', 'open3d', 'rclpy', 'ultralytics') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE.parent)
+    assert done.returncode == 0 and done.stdout.strip().splitlines()[-1] == "[]", done.stdout[-2000:] + done.stderr

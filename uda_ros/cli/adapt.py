@@ -9,6 +9,8 @@ from pathlib import Path
 from uda_ros.constants import LOSSES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.mapping.config import MC_FILL_MODES
+from uda_ros.models.registry import INPUT_NORMS, SAVE_FORMATS
+from uda_ros.pipeline.adapt import AdaptRun, run_adapt
 from uda_ros.pipeline.config import DEVICES, SEGMENTERS, AdaptConfig
 
 D = AdaptConfig()  # the defaults of every method flag
@@ -17,8 +19,6 @@ HELP = "adapt the model to a bag (PT, MC, IR_G, IR_I, IR_GI) and write RUNDIR/re
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from uda_ros.models.registry import INPUT_NORMS, SAVE_FORMATS
-
     p.add_argument("bag", type=Path, help="contract bag (rosbag2 directory or .mcap) to adapt on")
     p.add_argument("--test-bag", type=Path, help="second sequence to test on (default: last 20%% of BAG)")
     p.add_argument("--voxel-size", type=float, default=D.voxel_size,
@@ -64,8 +64,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.pipeline.adapt import AdaptRun, run_adapt
-
     if args.segmenter == "sam" and args.sam_checkpoint is None:
         raise InputError("--segmenter sam needs --sam-checkpoint FILE (no weights are downloaded)")
     if args.device == "cuda":

@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from uda_ros.constants import NUM_CLASSES, NYU40_NAMES
+from uda_ros.io.bag_reader import BagReader
+
 HELP = "summarise a contract bag: frames, poses, depth coverage and the NYU40 classes it shows"
 
 
@@ -15,9 +18,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
-
-    from uda_ros.constants import NUM_CLASSES, NYU40_NAMES
-    from uda_ros.io.bag_reader import BagReader
 
     reader = BagReader(args.bag)
     n = posed = 0

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from uda_ros.constants import LOSSES, NUM_CLASSES
 from uda_ros.errors import InputError
+from uda_ros.models.registry import INPUT_NORMS, MODEL_NAMES, REFERENCE_CLASSES, REFERENCE_MODEL, SAVE_FORMATS
+from uda_ros.train.config import PretrainConfig, TrainConfig
 
 HELP = "train the source model (simulated source rooms and/or bags with ground truth) and write a checkpoint"
 
@@ -46,10 +49,6 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from uda_ros.constants import LOSSES
-    from uda_ros.models.registry import INPUT_NORMS, MODEL_NAMES, REFERENCE_MODEL, SAVE_FORMATS
-    from uda_ros.train.config import PretrainConfig
-
     d = PretrainConfig()  # the defaults of every flag
     train, source, target = (format_seeds(s) for s in (d.sim_seeds, d.eval_source_seeds, d.eval_target_seeds))
     p.add_argument("--sim-seeds", default=train, metavar="SEEDS",
@@ -104,10 +103,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from uda_ros.constants import NUM_CLASSES
+    # Here, not at the top: they load torch, which `uda-ros --help` and the other commands do without.
     from uda_ros.models.checkpoint import check_reference_format
-    from uda_ros.models.registry import REFERENCE_CLASSES
-    from uda_ros.train.config import PretrainConfig, TrainConfig
     from uda_ros.train.pretrain import pretrain
 
     for name in ("frames_per_scene", "sequences", "bag_every", "epochs", "batch_size", "eval_frames", "threads"):

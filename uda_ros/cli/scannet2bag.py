@@ -12,6 +12,7 @@ import argparse
 
 from uda_ros.cli.argtypes import parse_size, positive_int
 from uda_ros.errors import InputError
+from uda_ros.io.scannet_convert import convert_exported, convert_sens
 
 HELP = "convert a ScanNet scene (.sens + 2D labels, or an exported scene folder) into a sensor bag"
 
@@ -51,8 +52,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.io.scannet_convert import convert_exported, convert_sens
-
     if args.sens is not None:
         stats = convert_sens(
             args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size,

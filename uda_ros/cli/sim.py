@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 
 from uda_ros.cli.argtypes import fraction, non_negative, non_negative_int, parse_size, positive, positive_int
+from uda_ros.sim.config import SimConfig
 
 HELP = "write a simulated RGB-D scan of a procedural room (source or target style) as a sensor bag"
 
@@ -53,8 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.sim.config import SimConfig
-    from uda_ros.sim.generate import write_sim_bag
+    from uda_ros.sim.generate import write_sim_bag  # here: the renderer loads open3d, which --help does without
 
     cfg = SimConfig(
         domain=args.domain, seed=args.seed, frames=args.frames, rooms=args.rooms, width=args.size[0],

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from uda_ros.eval.table import check_table_out, load_runs, write_table
+
 HELP = "aggregate RUNDIR/report.json of several runs into per-scene tables (Markdown + plots)"
 
 
@@ -18,8 +20,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.eval.table import check_table_out, load_runs, write_table
-
     if args.out is not None:
         check_table_out(args.out, args.runs, force=args.force)
     print(write_table(load_runs(args.runs), args.out, force=args.force))

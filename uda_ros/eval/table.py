@@ -20,6 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from uda_ros.errors import InputError
+from uda_ros.eval.figure_rows import load_figure_rows
+from uda_ros.eval.figures import label_grid, strategy_bars
+from uda_ros.eval.report import write_text
+from uda_ros.io import outputs
 from uda_ros.io.outputs import TABLE_FILES as outputs_table_files
 
 SECTIONS = {"pseudo_labels": ("pt", "mc", "ir_g", "ir_i"), "adapted": ("pt", "mc", "ir_g", "ir_i", "ir_gi")}
@@ -266,8 +270,6 @@ SCENE_GRIDS = {"pseudo_labels": "Pseudo-labels per scene: rgb | Y* | Y^MC | Y^IR
 
 def _scene_rows(rows: list[RunRow], group: str) -> list[tuple[str, dict[str, np.ndarray]]]:
     """(scene name, its first figure row of `group`) of every run that has one; the panels all share."""
-    from uda_ros.eval.figure_rows import load_figure_rows
-
     picked = [(r.name, fr[0]) for r in rows if r.path is not None
               and (fr := load_figure_rows(r.path / "figure_rows.npz", group))]
     if not picked:
@@ -278,8 +280,6 @@ def _scene_rows(rows: list[RunRow], group: str) -> list[tuple[str, dict[str, np.
 
 def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
     """One row per run (its first figure row of `group`), the panels all runs share; None without data."""
-    from uda_ros.eval.figures import label_grid
-
     picked = _scene_rows(rows, group)
     if not picked:
         return None
@@ -294,8 +294,6 @@ TABLE_FILES = outputs_table_files
 def check_table_out(out: Path, run_dirs: list[Path], *, force: bool = False) -> None:
     """Refuse (InputError) a table directory that is a run directory, a file the table reads, or (unless
     force) a directory that is not a table of this project. A table inside a run directory is fine."""
-    from uda_ros.io import outputs
-
     out = Path(out)
     real = Path(os.path.realpath(out))
     runs = [Path(d).parent if Path(d).name == "report.json" else Path(d) for d in run_dirs]
@@ -314,9 +312,6 @@ def write_table(runs: list[RunRow], out: Path | None, *, force: bool = False) ->
     is written first (it marks the directory as a table of this project), then the plots. Files of
     TABLE_FILES that this table does not write are removed; other files in `out` are left alone.
     """
-    from uda_ros.eval.figures import label_grid, strategy_bars
-    from uda_ros.eval.report import write_text
-
     rows = merge_seeds(runs)
     text = "\n".join(t for t in (*(markdown_table(runs, s) for s in SECTIONS), purity_table(rows)) if t)
     if out is None:

@@ -24,6 +24,7 @@ from uda_ros.constants import (FRAME_ID_MAP, TOPIC_COLOR, TOPIC_MULTIVIEW, TOPIC
                                TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED)
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
+from uda_ros.graph.progress import read_progress, round_line, status_line
 from uda_ros.io.image_codec import matrix_to_quaternion, quaternion_to_matrix
 
 #: Where the label streams' NYU40-palette images are (ros_convert.color_topic of each label topic).
@@ -185,9 +186,7 @@ def round_status(text: str) -> dict[str, Any]:
 
 
 def progress_message(run_dir: Path) -> dict[str, Any]:
-    """The console's status line and every node's counters (RUN_DIR/status), as run_graph.sh prints them."""
-    from uda_ros.graph.progress import read_progress, round_line, status_line
-
+    """The console's status line and every node's counters (RUN_DIR/status), as `uda-ros graph` prints them."""
     nodes = read_progress(Path(run_dir))
     return {"status": status_line(nodes), "round": round_line(nodes), "nodes": nodes}
 

@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from uda_ros.models.checkpoint import load_checkpoint, load_state_into
 from uda_ros.models.registry import class_logits, input_norm_of, normalize_images
 
 
@@ -43,8 +44,6 @@ class Predictor:
 
     @classmethod
     def from_checkpoint(cls, path, device: str | torch.device = "cpu", *, model_name: str | None = None, **kwargs):
-        from uda_ros.models.checkpoint import load_checkpoint
-
         model, _ = load_checkpoint(path, model_name, device=device)
         return cls(model, device, **kwargs)
 
@@ -68,8 +67,6 @@ class Predictor:
     def swap_weights(self, state: Any) -> None:
         """Replace the weights by a state dict or checkpoint object (any format load_checkpoint accepts)
         of the same network and class layout; an input normalisation stored with it is taken over."""
-        from uda_ros.models.checkpoint import load_state_into
-
         current = self.model
         name = getattr(current, "model_name", None)
         new = copy.deepcopy(current).cpu()

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from uda_ros.constants import NUM_CLASSES
+from uda_ros.constants import IGNORE_ID, NUM_CLASSES
 from uda_ros.errors import InputError
 
 if TYPE_CHECKING:  # torch is imported by the builders, so that `uda-ros --help` stays fast
@@ -92,8 +92,6 @@ def class_logits(logits: torch.Tensor) -> torch.Tensor:
 
 def ignore_index(num_classes: int) -> int:
     """The loss's ignore index for "unlabeled" in the targets of a `num_classes` layout: 0 or -1."""
-    from uda_ros.constants import IGNORE_ID
-
     return IGNORE_ID - id_offset(num_classes)
 
 
@@ -107,6 +105,7 @@ def training_targets(labels: torch.Tensor, num_classes: int) -> torch.Tensor:
 
 
 def _efficientnet_lite0(pretrained_backbone: bool, num_classes: int) -> nn.Module:
+    # Here: the commands read this module's names at start-up; the networks load torch and torchvision.
     from uda_ros.models.deeplab_lite import DeepLabV3Lite
 
     return DeepLabV3Lite(num_classes=num_classes, pretrained_backbone=pretrained_backbone)

@@ -16,7 +16,9 @@ import numpy as np
 
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
+from uda_ros.io import outputs
 from uda_ros.io.atomic import atomic_path
+from uda_ros.io.bag_writer import BagWriter
 from uda_ros.io.sim_rooms import room_ranges
 from uda_ros.sim import seeds
 from uda_ros.sim.appearance import STYLES, DomainStyle, LightingStyle, MaterialSampler, MaterialTable, concat_tables
@@ -214,8 +216,6 @@ def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int 
     out_dir is refused (InputError) before any work when it holds something else than a bag or
     sequences directory this project wrote, unless force (uda_ros.io.outputs).
     """
-    from uda_ros.io import outputs
-
     if sequences < 1:
         raise InputError(f"sequences must be >= 1, got {sequences}")
     out_dir = Path(out_dir)
@@ -268,8 +268,6 @@ def write_sim_bag(cfg: SimConfig, out_dir: str | os.PathLike, *, sequences: int 
 
 def _write_bag(job_cfg: SimConfig, path: Path, provenance: dict, scene: SimScene, scannet_layout: bool, bar,
                owned) -> None:
-    from uda_ros.io.bag_writer import BagWriter
-
     poses = true_poses(job_cfg)
     with atomic_path(path, owned=owned) as tmp:
         export = tmp.parent / "scannet"

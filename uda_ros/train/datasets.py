@@ -11,6 +11,8 @@ from torch.utils.data import Dataset
 
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
+from uda_ros.io.bag_reader import BagReader
+from uda_ros.sim.config import SimConfig
 from uda_ros.train.transforms import eval_transform
 
 
@@ -78,8 +80,6 @@ def labeled_arrays(
 
 def bag_frames(path: str | os.PathLike, *, every: int = 1) -> Iterator[Frame]:
     """Every `every`-th frame of a contract bag."""
-    from uda_ros.io.bag_reader import BagReader
-
     for i, frame in enumerate(BagReader(path)):
         if i % every == 0:
             yield frame
@@ -98,8 +98,7 @@ def sim_frames(
     period_s spaces the frames in time along the same scanning path (default: the sim's 0.1 s);
     a longer period gives fewer near-duplicate frames per image budget and covers more of the room.
     """
-    from uda_ros.sim.config import SimConfig
-    from uda_ros.sim.generate import iter_frames
+    from uda_ros.sim.generate import iter_frames  # here: open3d, for training on simulated rooms only
 
     timing = {} if period_s is None else {"frame_period_s": period_s}
     for seed in seeds:

@@ -17,11 +17,12 @@ import torch
 
 from uda_ros.eval.metrics import ConfusionMatrix
 from uda_ros.frames import Frame
+from uda_ros.io.outputs import CHECKPOINT, check_out
 from uda_ros.models.checkpoint import check_reference_format, save_checkpoint, save_model
 from uda_ros.models.predictor import Predictor
 from uda_ros.models.registry import build_model
-from uda_ros.train.datasets import LabeledImages, bag_frames, labeled_arrays, resize_pair, sim_frames
 from uda_ros.train.config import PretrainConfig
+from uda_ros.train.datasets import LabeledImages, bag_frames, labeled_arrays, resize_pair, sim_frames
 from uda_ros.train.trainer import TrainResult, train
 from uda_ros.train.transforms import train_transform
 
@@ -77,8 +78,6 @@ def pretrain(
     from there, and the file is removed once `out` is written. `out` (and `out`.resume) is refused
     before any work when it is not a checkpoint this project wrote (unless force) or lies in a bag.
     """
-    from uda_ros.io.outputs import CHECKPOINT, check_out
-
     out = Path(out)
     if cfg.save_format == "reference":  # refused before any work
         check_reference_format(cfg.model, cfg.num_classes, cfg.input_norm, source="the network to train")

@@ -17,14 +17,13 @@ import numpy as np
 
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
+from uda_ros.io.bag_reader import BagReader
 from uda_ros.train.datasets import labeled_arrays
 
 
 def rehearsal_frames(bags: Sequence[str | Path], count: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """count (rgb, ground truth) pairs spread evenly over the frames of the bags, in bag order (every
     frame when they hold fewer); frames without ground truth are not picked."""
-    from uda_ros.io.bag_reader import BagReader
-
     if count <= 0:
         return []
     if not bags:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from uda_ros.errors import InputError
 from uda_ros.refine.segmenters.base import PromptableSegmenter
+from uda_ros.refine.segmenters.geometric import GeometricSegmenter
+from uda_ros.refine.segmenters.oracle import OracleSegmenter
 
 SEGMENTERS: tuple[str, ...] = ("geometric", "sam", "oracle")
 
@@ -11,15 +13,11 @@ SEGMENTERS: tuple[str, ...] = ("geometric", "sam", "oracle")
 def make_segmenter(name: str, **kw) -> PromptableSegmenter:
     """A segmenter by name. geometric: GeometricConfig fields; sam: checkpoint, device, chunk; oracle: none."""
     if name == "geometric":
-        from uda_ros.refine.segmenters.geometric import GeometricSegmenter
-
         return GeometricSegmenter(**kw)
     if name == "oracle":
-        from uda_ros.refine.segmenters.oracle import OracleSegmenter
-
         return OracleSegmenter(**kw)
     if name == "sam":
-        from uda_ros.refine.segmenters.sam import SamSegmenter
+        from uda_ros.refine.segmenters.sam import SamSegmenter  # here: SAM (torch, ultralytics) only when asked for
 
         return SamSegmenter(**kw)
     raise InputError(f"unknown segmenter {name!r}; choose one of {', '.join(SEGMENTERS)}")

@@ -215,9 +215,10 @@ def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, onlin
     round0 = json.loads((run / "trainer" / "round_000" / "report.json").read_text())
     assert round0["config"]["round"] == 0 and not round0["config"]["final"]
     assert 10 <= round0["frames"]["adapt"] < n_adapt  # the map and keyframes built so far, not the whole sequence
-    # Mapping went on past round 0's map (at a fixed real-time rate a loaded CPU may drop a frame or two).
+    # Mapping went on past round 0's map. At a fixed real-time rate the mapper keeps the latest frame and drops the
+    # rest while it is behind, which on a loaded CPU (CI beside other jobs) was a third of them: at least half.
     assert SemanticTSDF.load(run / "mapping" / "map.npz").frames_integrated >= max(round0["frames"]["adapt"] + 1,
-                                                                                   n_adapt - 3)
+                                                                                   n_adapt // 2)
 
     topics = recorded(rec)
     updates = [m.data for m in topics["/uda/model/update"]]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import logging
 import os
 import struct
@@ -312,20 +311,14 @@ def test_bad_exported_folder(tmp_path, small_scene):
 # --- command line ---------------------------------------------------------------------------------
 
 
-@pytest.fixture
-def only_scannet2bag(monkeypatch):
-    """main() with just this subcommand, so the test does not depend on the other modules."""
-    monkeypatch.setattr(cli_main, "SUBCOMMANDS", ("scannet2bag",))
-
-
-def test_cli_converts(tmp_path, small_scene, only_scannet2bag, capsys):
+def test_cli_converts(tmp_path, small_scene, capsys):
     root = fx.write_exported(tmp_path / "scene", small_scene)
     assert cli_main.main(["scannet2bag", "--scannet-dir", str(root), "--out", str(tmp_path / "bag"), "--size", "64x48"]) == 0
     assert "4 frames" in capsys.readouterr().out
     assert next(iter(BagReader(tmp_path / "bag"))).rgb.shape == (48, 64, 3)
 
 
-def test_cli_every_and_keep_current(tmp_path, small_scene, only_scannet2bag, capsys):
+def test_cli_every_and_keep_current(tmp_path, small_scene, capsys):
     root = fx.write_exported(tmp_path / "scene", small_scene)
     args = ["scannet2bag", "--scannet-dir", str(root), "--out", str(tmp_path / "bag"), "--every", "2", "--keep-current"]
     assert cli_main.main(args) == 0
@@ -338,7 +331,7 @@ def test_cli_every_and_keep_current(tmp_path, small_scene, only_scannet2bag, cap
     assert exc.value.code == 2 and "positive integer" in capsys.readouterr().err
 
 
-def test_cli_bad_input_exit_2_one_line(tmp_path, small_scene, only_scannet2bag, capsys):
+def test_cli_bad_input_exit_2_one_line(tmp_path, small_scene, capsys):
     sens = fx.write_sens(tmp_path / "s.sens", small_scene)
     _patch(sens, 0, "<I", 5)
     assert cli_main.main(["scannet2bag", "--sens", str(sens), "--out", str(tmp_path / "bag")]) == 2
@@ -347,19 +340,14 @@ def test_cli_bad_input_exit_2_one_line(tmp_path, small_scene, only_scannet2bag, 
     assert_no_output(tmp_path)
 
 
-def test_cli_size_flag_is_checked(tmp_path, only_scannet2bag, capsys):
+def test_cli_size_flag_is_checked(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli_main.main(["scannet2bag", "--sens", "x.sens", "--out", str(tmp_path / "bag"), "--size", "big"])
     assert exc.value.code == 2 and "WIDTHxHEIGHT" in capsys.readouterr().err
 
 
 def test_installed_entry_point(tmp_path):
-    exe = Path(sys.executable).with_name("uda-ros")
-    if not exe.exists():
-        pytest.skip(f"{exe} not installed (pip install -e .)")
-    absent = [n for n in cli_main.SUBCOMMANDS if importlib.util.find_spec(f"uda_ros.cli.{n}") is None]
-    if absent:
-        pytest.skip(f"uda-ros cannot start yet: subcommand modules {absent} do not exist")
+    exe = Path(sys.executable).with_name("uda-ros")  # scripts/setup.sh installs it
     result = subprocess.run(
         [str(exe), "scannet2bag", "--sens", str(tmp_path / "missing.sens"), "--out", str(tmp_path / "bag")],
         capture_output=True, text=True, timeout=60,

@@ -6,6 +6,7 @@ import math
 import time
 import numpy as np
 import pytest
+import torch
 
 from graph_helpers import Graph, private_domain
 from uda_ros.constants import NYU40_PALETTE
@@ -208,8 +209,12 @@ def test_killed_mapper_and_trainer_restart_where_they_were(tmp_path, sim_bag, ra
     assert codes == {n: 0 for n in codes}, {n: g.log(n)[-1500:] for n in codes}
     assert "Traceback" not in "".join(g.log(n) for n in codes)
     assert (run / "report.json").is_file()
-    model, _ = load_checkpoint(run / "trainer" / "round_000" / "mc.pt")
-    assert model is not None
+    # The restarted trainer's model is the one the segmentation node runs, and it was trained (not the source's).
+    deployed = run / "trainer" / "round_000" / "mc.pt"
+    assert f"swapped in {deployed} (" in g.log("segmentation_node")
+    (model, _), (source, _) = load_checkpoint(deployed), load_checkpoint(random_model)
+    trained, before = model.state_dict(), source.state_dict()
+    assert trained.keys() == before.keys() and any(not torch.equal(trained[k], before[k]) for k in trained)
     frames = FrameStore(run / "trainer" / "frames")
     for stamp in frames.stamps("rgb", "pt"):  # every stored sample still reads back
         assert frames.get(stamp, "rgb").shape == (120, 160, 3) and frames.get(stamp, "pt").shape == (120, 160)

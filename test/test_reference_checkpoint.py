@@ -21,6 +21,9 @@ from torchvision.models.segmentation import deeplabv3_resnet101
 
 from uda_ros.cli.main import main
 from uda_ros.errors import InputError
+from uda_ros.eval.metrics import ConfusionMatrix
+from uda_ros.io.bag_reader import BagReader
+from uda_ros.io.split import adapt_count
 from uda_ros.models.checkpoint import (
     is_reference_checkpoint,
     load_checkpoint,
@@ -204,7 +207,13 @@ def test_adapt_accepts_the_reference_checkpoint_and_saves_reference_models(refer
     assert config["loss"] == "softmax_ce" and config["input_norm"] == "unit" and config["num_classes"] == 40
     assert config["model_name"] == "deeplabv3_resnet101" and config["checkpoint_format"] == "reference"
     assert config["save_format"] == "reference" and config["save_models"] is True
-    assert report["pseudo_labels"]["pt"] >= 0.0  # Y* is id 7 everywhere: scored, not empty
+    # Y* is id 7 everywhere: its mIoU is class 7's share of the adapt frames' labelled pixels over the classes
+    # they show, exactly as scored offline.
+    frames = list(BagReader(bag))
+    expected = ConfusionMatrix()
+    for f in frames[:adapt_count(len(frames), 0.8)]:
+        expected.update(np.full_like(f.semantic_gt, 7), f.semantic_gt)
+    assert report["pseudo_labels"]["pt"] == round(expected.miou(), 2) > 0
     saved = run / "models" / "mc.pt"
     assert is_reference_checkpoint(torch.load(saved, map_location="cpu", weights_only=True))
     assert not (run / "models" / "pt.pt").exists()

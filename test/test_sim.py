@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 import json
 from collections import Counter
 
@@ -20,7 +19,6 @@ from uda_ros.sim.rooms import ROOM_TYPES, room_type_of
 from uda_ros.sim.sensor import depth_measurement
 
 SMALL = {"width": 160, "height": 120}
-HAVE_BAG_READER = importlib.util.find_spec("uda_ros.io.bag_reader") is not None
 
 
 def _digest(frames) -> str:
@@ -286,7 +284,6 @@ def test_config_rejects_bad_input():
         SimConfig(width=8)
 
 
-@pytest.mark.skipif(not HAVE_BAG_READER, reason="uda_ros.io.bag_reader is not available yet")
 def test_cli_writes_readable_deterministic_bags(tmp_path):
     from uda_ros.cli.main import main
     from uda_ros.io.bag_reader import BagReader
@@ -311,7 +308,6 @@ def test_cli_writes_readable_deterministic_bags(tmp_path):
     np.testing.assert_array_equal(direct[3].semantic_gt, list(BagReader(tmp_path / "a" / "seq1"))[3].semantic_gt)
 
 
-@pytest.mark.skipif(not HAVE_BAG_READER, reason="uda_ros.io.bag_reader is not available yet")
 def test_cli_frame_period_spreads_the_frames_over_more_of_the_walk(tmp_path):
     from uda_ros.cli.main import main
     from uda_ros.io.bag_reader import BagReader
@@ -331,7 +327,6 @@ def test_cli_frame_period_spreads_the_frames_over_more_of_the_walk(tmp_path):
 
 
 def test_single_sequence_writes_out_dir_itself(tmp_path):
-    pytest.importorskip("uda_ros.io.bag_writer")
     paths = write_sim_bag(SimConfig(domain="source", seed=0, frames=2, width=32, height=24), tmp_path / "bag")
     assert paths == [tmp_path / "bag"] and (tmp_path / "bag" / "metadata.yaml").is_file()
 

@@ -22,10 +22,21 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <!-- Python libraries that have a rosdep key (`rosdep install --from-paths src` installs the distribution's
+       build); requirements.txt pins the versions the tests were run with. -->
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-skimage</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- Python packages from PyPI (requirements.txt), with no rosdep key: foxglove-sdk (the live view),
-       rosbags and mcap (bags), torch, open3d. -->
+       rosbags, mcap and zstandard (bags), torch, torchvision, open3d, the EfficientNet-Lite weights. -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -45,7 +45,12 @@ from uda_ros.io.bag_writer import COMPRESSIONS
 from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS
 
 ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG = ROOT / "config" / "uda_ros.yaml"
+_CHECKOUT = (ROOT / "config" / "uda_ros.yaml").is_file()
+# A checkout's config/ and runs/, else those of an installed package (pip or colcon: PREFIX/lib/pythonX.Y/
+# site-packages/uda_ros, its data files in PREFIX/share/uda_ros) and runs/ where it is started.
+DEFAULT_CONFIG = (ROOT if _CHECKOUT else Path(__file__).resolve().parents[5] / "share" / "uda_ros") / "config" / \
+    "uda_ros.yaml"
+RUNS = ROOT / "runs" if _CHECKOUT else Path("runs")
 #: The parameter file's section of the launcher's own settings (no node has this name).
 LAUNCHER_SECTION = "graph_launcher"
 PREFIX = "[run_graph]"
@@ -248,7 +253,7 @@ def run_directory(opts: GraphOptions, has_player: bool) -> Path:
     if opts.record is not None and os.path.lexists(opts.record):
         raise InputError(f"{opts.record}: already exists")
     name = opts.name or (opts.bag.name.removesuffix(".mcap") if opts.bag else "")
-    run = Path(os.path.abspath(opts.out or ROOT / "runs" / name))
+    run = Path(os.path.abspath(opts.out or RUNS / name))
     if run.exists() and outputs.entries(run) and not opts.resume:
         raise InputError(f"{run} already holds a run; choose another --name/--out or pass --resume")
     return run
@@ -349,7 +354,7 @@ class Launcher:
                                                     env=self.plan.env, pass_fds=fds, start_new_session=True)
             if node == "foxglove_bridge_node":
                 self.say(f"Foxglove: open ws://127.0.0.1:{self.opts.foxglove} with the layout "
-                         f"{ROOT / 'config' / 'foxglove_layout.json'}")
+                         f"{DEFAULT_CONFIG.with_name('foxglove_layout.json')}")
 
     def elapsed(self) -> int:
         return int(self.clock() - self.t0)

@@ -22,7 +22,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
-  <!-- Python libraries that have a rosdep key (`rosdep install --from-paths src` installs the distribution's
+  <!-- Python libraries that have a rosdep key (rosdep install, run over the workspace, installs the distribution's
        build); requirements.txt pins the versions the tests were run with. -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from uda_ros.graph import domain as ros_domain
 from uda_ros.io import image_codec as codec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,11 +20,23 @@ ROS_ENV = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "RMW_IMPLEMENTATION": "
            "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
+_HELD: dict[int, int] = {}  # domain -> its lock's descriptor, held while this test process runs
+
+
 def private_domain() -> int:
     """A domain id for one test graph: 101..230 (above scripts/ros_env.sh's 1..100, below DDS's 232 limit), or
-    within UDA_ROS_TEST_DOMAINS=LOW-HIGH, to keep this test run clear of others on the same machine."""
+    within UDA_ROS_TEST_DOMAINS=LOW-HIGH, that no other test run on this machine holds: locked as the launcher
+    locks its domain (uda_ros/graph/domain.py), for the rest of this process. Two suites side by side that drew
+    the same domain at random heard each other's graphs (one swapped in the other's model)."""
     low, high = map(int, os.environ.get("UDA_ROS_TEST_DOMAINS", "101-230").split("-"))
-    return random.Random(f"{os.getpid()}-{time.time_ns()}").randint(low, high)
+    candidates = list(range(low, high + 1))
+    random.Random(f"{os.getpid()}-{time.time_ns()}").shuffle(candidates)
+    directory = ros_domain.lock_dir(os.environ)
+    for domain in candidates:
+        if domain not in _HELD and (fd := ros_domain.lock(directory, domain)) is not None:
+            _HELD[domain] = fd
+            return domain
+    raise RuntimeError(f"no free ROS domain in {low}..{high} (locks in {directory})")
 
 
 class Graph:
@@ -121,7 +134,8 @@ def run_graph_sh(tmp_path: Path, bag: Path, params: list[str], timeout: int,
     """scripts/run_graph.sh on `bag` with -p for each NODE:PARAM:=VALUE and `options`; asserts it succeeded;
     (run dir, recording, its standard output)."""
     run, rec = tmp_path / "graph", tmp_path / "recorded"
-    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": str(private_domain())}
+    domain = str(private_domain())  # held by this process: the launcher keeps it as it is
+    env = {**os.environ, **ROS_ENV, "ROS_DOMAIN_ID": domain, "UDA_ROS_DOMAIN_LOCKED": domain}
     cmd = [str(ROOT / "scripts" / "run_graph.sh"), str(bag), "--out", str(run), "--record", str(rec),
            "--timeout", str(timeout), *options] + [a for p in params for a in ("-p", p)]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 300)

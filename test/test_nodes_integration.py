@@ -201,11 +201,13 @@ def test_every_n_keyframes_swaps_the_model_while_mapping_goes_on(tmp_path, onlin
     from uda_ros.mapping.semantic_tsdf import SemanticTSDF
     from uda_ros.models.predictor import Predictor
 
-    # Played at a quarter of real time (12 s of frames): round 0 (after 10 keyframes) ends mid-stream.
+    # Played at a quarter of real time (12 s of frames): round 0 (after 10 keyframes) ends mid-stream. The player
+    # pauses while a round trains: on a loaded CPU round 0 took longer than the rest of the walk.
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=1", "trainer_node:strategy:=mc", "trainer_node:strategies:=[pt,mc]",
               "refine_node:label_sets:=[ir_g]", "render_node:mode:=every_n_keyframes", "render_node:every_n:=10",
-              "bag_player_node:rate:=0.25", "trainer_node:deploy:=every_round"]
+              "bag_player_node:rate:=0.25", "bag_player_node:pause_for_rounds:=true",
+              "trainer_node:deploy:=every_round"]
     run, rec, _ = run_graph_sh(tmp_path, online_bag, params, timeout=600)
 
     frames = list(BagReader(online_bag))

@@ -198,7 +198,7 @@ def test_lightning_checkpoint_with_pickled_objects_is_one_clear_line(tmp_path):
 def test_adapt_accepts_the_reference_checkpoint_and_saves_reference_models(reference_ckpt, tmp_path):
     path, _ = reference_ckpt
     bag, run = tmp_path / "bag", tmp_path / "run"
-    assert main(["sim", "--domain", "target", "--seed", "5", "--frames", "4", "--size", "64x48",
+    assert main(["sim", "--domain", "target", "--seed", "6", "--frames", "4", "--size", "64x48",  # a table in view
                  "--out", str(bag)]) == 0
     assert main(["adapt", str(bag), "--model", str(path), "--strategies", "pt,mc", "--epochs", "1",
                  "--loss", "softmax_ce", "--save-format", "reference", "--out", str(run)]) == 0
@@ -214,6 +214,7 @@ def test_adapt_accepts_the_reference_checkpoint_and_saves_reference_models(refer
     for f in frames[:adapt_count(len(frames), 0.8)]:
         expected.update(np.full_like(f.semantic_gt, 7), f.semantic_gt)
     assert report["pseudo_labels"]["pt"] == round(expected.miou(), 2) > 0
+    assert report["per_class"]["pseudo_labels"]["pt"] == expected.per_class() and expected.per_class()["table"] > 0
     saved = run / "models" / "mc.pt"
     assert is_reference_checkpoint(torch.load(saved, map_location="cpu", weights_only=True))
     assert not (run / "models" / "pt.pt").exists()

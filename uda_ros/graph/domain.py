@@ -36,7 +36,7 @@ def lock_dir(env: MutableMapping[str, str]) -> Path:
     return Path(env.get("UDA_ROS_LOCK_DIR") or "/tmp")
 
 
-def _take(directory: Path, domain: int) -> int | None:
+def lock(directory: Path, domain: int) -> int | None:
     """The descriptor of domain's lock, now held; None when another run holds it or the file cannot be opened."""
     try:
         fd = os.open(directory / f"uda_ros_domain_{domain}.lock", os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o666)
@@ -60,32 +60,32 @@ def take_domain(env: MutableMapping[str, str]) -> DomainLock:
     if given:
         domain = parse_domain(given, "ROS_DOMAIN_ID")
         if env.get("UDA_ROS_DOMAIN_LOCKED") == given:
-            lock = DomainLock(domain, None)
-        elif (fd := _take(directory, domain)) is not None:
-            lock = DomainLock(domain, fd)
+            held = DomainLock(domain, None)
+        elif (fd := lock(directory, domain)) is not None:
+            held = DomainLock(domain, fd)
         else:
-            lock = DomainLock(domain, None, f"ROS_DOMAIN_ID={domain} is in use by another run of this project "
+            held = DomainLock(domain, None, f"ROS_DOMAIN_ID={domain} is in use by another run of this project "
                               f"({directory}/uda_ros_domain_{domain}.lock is locked)")
     elif not (directory.is_dir() and os.access(directory, os.W_OK)):
         domain = os.getpid() % len(DOMAINS) + DOMAINS.start
-        lock = DomainLock(domain, None, f"{directory} is not a writable directory: ROS_DOMAIN_ID={domain} from the "
+        held = DomainLock(domain, None, f"{directory} is not a writable directory: ROS_DOMAIN_ID={domain} from the "
                           "process id, unchecked")
     else:
         start = os.getpid() % len(DOMAINS)
         for i in range(len(DOMAINS)):
             domain = DOMAINS[(start + i) % len(DOMAINS)]
-            if (fd := _take(directory, domain)) is not None:
-                lock = DomainLock(domain, fd)
+            if (fd := lock(directory, domain)) is not None:
+                held = DomainLock(domain, fd)
                 break
         else:
             raise InputError(f"no free ROS_DOMAIN_ID in {DOMAINS.start}..{DOMAINS.stop - 1} (all locked in "
                              f"{directory}); set ROS_DOMAIN_ID")
-    env["ROS_DOMAIN_ID"] = str(lock.domain)
+    env["ROS_DOMAIN_ID"] = str(held.domain)
     # A script of this project started below this run (and sourcing ros_env.sh) keeps the domain.
-    env["UDA_ROS_DOMAIN_LOCKED"] = str(lock.domain)
-    if lock.fd is not None:
-        env["UDA_ROS_DOMAIN_LOCK_FD"] = str(lock.fd)
-    return lock
+    env["UDA_ROS_DOMAIN_LOCKED"] = str(held.domain)
+    if held.fd is not None:
+        env["UDA_ROS_DOMAIN_LOCK_FD"] = str(held.fd)
+    return held
 
 
 def parse_domain(text: str, what: str = "--domain") -> int:

@@ -3,7 +3,6 @@ and two of the installed executables (install/lib/uda_ros, where `ros2 run` find
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import signal
@@ -15,6 +14,8 @@ from pathlib import Path
 import pytest
 
 from graph_helpers import ROOT, ROS_ENV, private_domain
+
+from uda_ros.graph.progress import read_progress
 
 SOURCES = ("uda_ros", "config", "resource", "package.xml", "setup.py", "setup.cfg")
 
@@ -64,17 +65,23 @@ def test_colcon_build_installs_nodes_that_run_from_the_install_space(colcon, tmp
     procs["bag_player_node"] = node(ws, "bag_player_node", logs["bag_player_node"], env, f"bag:={sim_bag}",
                                     f"run_dir:={run}", "wait_for_nodes:=[segmentation_node]", "wait_for_posed:=[]",
                                     "adapt_at_end:=false")
+    def segmented() -> int:  # as the node reports it, every couple of seconds
+        return read_progress(run).get("segmentation_node", {}).get("segmented", 0)
+
     try:
         deadline = time.monotonic() + 180
         while "end of bag" not in logs["bag_player_node"].read_text() and time.monotonic() < deadline:
             assert all(p.poll() is None for p in procs.values()), {n: logs[n].read_text()[-2000:] for n in logs}
+            time.sleep(0.5)
+        frames = read_progress(run)["bag_player_node"]["frames"]
+        while segmented() < frames and time.monotonic() < deadline + 30:
             time.sleep(0.5)
     finally:
         for p in procs.values():
             p.send_signal(signal.SIGINT)
         codes = {n: p.wait(60) for n, p in procs.items()}
     player = logs["bag_player_node"].read_text()
-    assert "end of bag" in player and "0 acknowledgement timeouts" in player, player[-3000:]
+    # Every frame's prediction came back to the player (flow control), and the node counted each one once.
+    assert f"end of bag: {frames} frames sent, 0 acknowledgement timeouts" in player, player[-3000:]
+    assert segmented() == frames > 0
     assert codes == {n: 0 for n in codes}, {n: logs[n].read_text()[-2000:] for n in logs}
-    frames = json.loads((run / "status" / "bag_player_node.json").read_text())["frames"]
-    assert json.loads((run / "status" / "segmentation_node.json").read_text())["segmented"] == frames > 0

@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from uda_ros.errors import InputError
+from uda_ros.eval.table import SECTIONS, check_table_out, load_runs, write_table
+
 HELP = "aggregate RUNDIR/report.json of several runs into per-scene tables (Markdown + plots)"
 
 
@@ -23,9 +26,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uda_ros.errors import InputError
-    from uda_ros.eval.table import SECTIONS, check_table_out, load_runs, write_table
-
     sections = tuple(s.strip() for s in args.sections.split(",") if s.strip())
     if not sections or (bad := [s for s in sections if s not in SECTIONS]):
         raise InputError(f"--sections: {','.join(bad) if sections else 'empty'}; choose from {', '.join(SECTIONS)}")

@@ -40,6 +40,9 @@ class FakeNode:
     def get_logger(self) -> FakeLogger:
         return self.logger
 
+    def get_name(self) -> str:
+        return "fake_node"
+
 
 def test_bad_and_unexpected_messages_are_logged_throttled_with_a_count_and_one_traceback(monkeypatch):
     from uda_ros.nodes import ros_convert as rc
@@ -71,6 +74,8 @@ def test_bad_and_unexpected_messages_are_logged_throttled_with_a_count_and_one_t
     cb("bug")
     assert len(lines) == 3 and "[101 times so far, 201 skipped on this topic]" in lines[-1][1] and "Traceback" not in lines[-1][1]
     assert warn.counts["/t"] == 201
+    health = rc.health(node)  # every problem counts for /diagnostics, logged or throttled
+    assert (health.warnings, health.errors) == (100, 101) and "KeyError" in health.last_error
 
 
 def test_json_state_topics_are_schema_checked():

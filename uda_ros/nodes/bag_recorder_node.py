@@ -31,10 +31,10 @@ from uda_ros.io.outputs import BAG_MARKER, write_marker
 from uda_ros.nodes import ros_convert as rc
 
 LABEL_TOPICS = [TOPIC_PREDICTION, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED]
-# The palette images, /camera/pose and the round status too, so that config/foxglove_layout.json shows the
-# recording (the colour image is in the input bag: open both).
+# The palette images, /camera/pose, the round status and the nodes' /diagnostics too, so that
+# config/foxglove_layout.json shows the recording (the colour image is in the input bag: open both).
 DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_MODEL_UPDATE, *map(rc.color_topic, LABEL_TOPICS),
-                  TOPIC_POSE, TOPIC_ROUND_STATUS]
+                  TOPIC_POSE, TOPIC_ROUND_STATUS, rc.TOPIC_DIAGNOSTICS]
 
 
 def _time(duration) -> QosTime:

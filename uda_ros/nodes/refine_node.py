@@ -103,6 +103,7 @@ class RefineNode(Node):
         stall = rc.watch_stall(self, "refine keyframes", self.faults.stall_s,
                                lambda: (self.announced, self.sync.stats.matched, self.sync.stats.describe()))
         self._write_progress = rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
+                                                   "queue": self._queue.qsize(),
                                                    "stall": stall.stalled,
                                                    "refine_s": round(self.seconds, 2), "segmenter": segmenter,
                                                    "grid_spacing": grid_spacing, "min_area_frac": min_area_frac})

@@ -14,6 +14,7 @@ import importlib
 import json
 import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -36,6 +37,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, faults, rounds
+from uda_ros.graph.health import NodeHealth
 from uda_ros.graph.sync import StampRejected
 from uda_ros.graph.transfer import ChunkHeader, split
 from uda_ros.io import image_codec as codec
@@ -45,6 +47,8 @@ HEADER = "std_msgs/msg/Header"
 MARKER = "visualization_msgs/msg/Marker"
 TRIGGER = "std_srvs/srv/Trigger"
 CHUNK = "std_msgs/msg/UInt8MultiArray"
+DIAGNOSTICS = "diagnostic_msgs/msg/DiagnosticArray"
+TOPIC_DIAGNOSTICS = "/diagnostics"  # the ROS convention rqt_robot_monitor and Foxglove's Diagnostics panels read
 
 
 # --- messages ---------------------------------------------------------------------------------------
@@ -182,6 +186,7 @@ def report_progress(node: Node, run_dir: Path, fields: Callable[[], dict[str, An
     def tick() -> None:
         try:
             values = fields()
+            health(node).progress(values)
             pub.publish(string(json.dumps({"node": node.get_name(), **values})))
             write_progress(run_dir, node.get_name(), values)
         except Exception as exc:  # noqa: BLE001 - progress is informational; a full disk must not stop the node
@@ -277,7 +282,9 @@ def watch_stall(node: Node, stage: str, stall_s: float, counts: Callable[[], tup
     watch = faults.StallWatch(stage, stall_s)
 
     def tick() -> None:
-        line = watch.check(*counts())
+        inputs, outputs, why = counts()
+        line = watch.check(inputs, outputs, why)
+        health(node).counts(inputs, outputs, watch.stalled)
         if line is None:
             return
         # Separate calls: rclpy refuses one call site logging at two severities.
@@ -322,6 +329,7 @@ class WarnOnce:
         self.counts: dict[str, int] = {}
         self.kind_counts: dict[str, int] = {}
         self._lock = threading.Lock()
+        self._health = health(node)
 
     def _due(self, topic: str, text: str) -> tuple[bool, int, int]:
         """(log it now, count on the topic, count of this kind) for one more problem."""
@@ -338,6 +346,7 @@ class WarnOnce:
     def __call__(self, topic: str, text: str) -> None:
         if not text.startswith(topic):
             text = f"{topic}: {text}"
+        self._health.warned(text)
         due, n, _ = self._due(topic, text)
         if due:
             self._node.get_logger().warning(f"{text} [{n} skipped on this topic so far]")
@@ -345,6 +354,7 @@ class WarnOnce:
     def error(self, topic: str, exc: BaseException, what: str = "message skipped") -> None:
         """An unexpected exception: its traceback the first time this kind happens, then throttled lines."""
         text = f"{topic}: {what} after an unexpected error ({type(exc).__name__}: {exc})"
+        self._health.failed(text)
         where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
         kind = text + "".join(f" {f.filename}:{f.lineno}" for f in where)
         due, n, k = self._due(topic, kind)
@@ -395,6 +405,34 @@ def forget_dropped_keyframes(node: Node, warn: WarnOnce, *stores) -> None:
 
     node.create_subscription(ros_type(HEADER), TOPIC_KEYFRAME_DROP, guarded(node, warn, TOPIC_KEYFRAME_DROP, take),
                              stream_qos(100), raw=True)
+
+
+# --- diagnostics ------------------------------------------------------------------------------------
+
+
+def health(node: Node) -> NodeHealth:
+    """The node's one NodeHealth, which its WarnOnce, stall watch and progress feed and /diagnostics reports."""
+    if (found := getattr(node, "_uda_health", None)) is None:
+        found = node._uda_health = NodeHealth(node.get_name())
+    return found
+
+
+def publish_diagnostics(node: Node, period_s: float = 1.0) -> None:
+    """Every period_s, the node's health as one DiagnosticStatus (name = node name, hardware_id = host) on
+    /diagnostics; run() starts it for every node."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from std_msgs.msg import Header
+
+    pub = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, stream_qos())
+    state, host = health(node), socket.gethostname()
+
+    def tick() -> None:
+        status = DiagnosticStatus(level=bytes([state.level()]), name=node.get_name(), message=state.message(),
+                                  hardware_id=host,
+                                  values=[KeyValue(key=k, value=v) for k, v in state.values().items()])
+        pub.publish(DiagnosticArray(header=Header(stamp=node.get_clock().now().to_msg()), status=[status]))
+
+    node.create_timer(period_s, tick)
 
 
 # --- services -------------------------------------------------------------------------------------------
@@ -454,6 +492,7 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> None
     threading.excepthook = thread_died
     try:
         node = node_factory()
+        publish_diagnostics(node)
         warn = WarnOnce(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)

@@ -100,6 +100,7 @@ class SegmentationNode(Node):
         self.create_timer(1.0, rc.guarded(self, self._warn, self._chunks_topic, self._expire))
         self.create_timer(self._log_period, self._report)
         rc.report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps,
+                                                   "received": self._frames.received, "dropped": self._frames.dropped,
                                                    "segment_s": round(self.segment_s, 2),
                                                    "model_sha256": self.model_sha256})
 

@@ -161,13 +161,13 @@ bag_player_node:
 
 bag_recorder_node:
   ros__parameters:
-    # /camera/pose and /uda/round/status too, so that config/foxglove_layout.json shows the recording. The
-    # colour image is in the input bag (open both in Foxglove); add /uda/map/mesh to record the mesh, which
-    # makes the mapper build one every mesh_period_s (CPU it otherwise spends on mapping).
+    # /camera/pose, /uda/round/status and /diagnostics too, so that config/foxglove_layout.json shows the
+    # recording. The colour image is in the input bag (open both in Foxglove); add /uda/map/mesh to record the
+    # mesh, which makes the mapper build one every mesh_period_s (CPU it otherwise spends on mapping).
     topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
              /uda/labels/refined/informed, /uda/labels/multiview/confidence, /uda/model/update,
              /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
-             /uda/labels/refined/informed/color, /camera/pose, /uda/round/status]
+             /uda/labels/refined/informed/color, /camera/pose, /uda/round/status, /diagnostics]
     qos_depth: 1000
     compression: none              # or zstd: MCAP chunk compression (run_graph.sh --record-compression zstd)
 

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from graph_helpers import Graph, recorded
-from uda_ros.nodes.ros_convert import TOPIC_DIAGNOSTICS
+from uda_ros.graph import TOPIC_DIAGNOSTICS
 
 NODES = ("mapping_node", "segmentation_node", "bag_recorder_node")
 KEYS = {"frames in", "frames out", "dropped", "queue", "warnings", "errors", "last error", "last error age s"}

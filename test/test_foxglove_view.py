@@ -11,7 +11,7 @@ import pytest
 from foxglove_proto import decode
 from uda_ros.constants import NYU40_PALETTE, TOPIC_COLOR, TOPIC_POSE
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
+from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.graph import foxglove_view as fv
 from uda_ros.io.image_codec import quaternion_to_matrix
 
@@ -117,5 +117,6 @@ def test_shipped_layout_is_the_generated_one_and_names_the_bridge_channels():
             yield node
 
     found = set(strings(json.loads(text)))
-    for topic in [TOPIC_COLOR, *fv.LABEL_COLOR_TOPICS.values(), TOPIC_MAP_MESH, TOPIC_POSE, TOPIC_ROUND_STATUS]:
+    for topic in [TOPIC_COLOR, *fv.LABEL_COLOR_TOPICS.values(), TOPIC_MAP_MESH, TOPIC_POSE, TOPIC_ROUND_STATUS,
+                  TOPIC_DIAGNOSTICS]:
         assert topic in found, topic

@@ -28,6 +28,9 @@ TOPIC_MODEL_CHUNKS = "/uda/model/update/chunks"
 #: std_msgs/String JSON {"node": name, ...its counters}, latched per node: what RUN_DIR/status/<node>.json holds,
 #: for the trainer's report (the other nodes' settings and busy seconds) when they run on other hosts.
 TOPIC_NODE_STATUS = "/uda/status"
+#: diagnostic_msgs/DiagnosticArray, one status a node about once a second (graph/health.py): the ROS convention
+#: rqt_robot_monitor and Foxglove's Diagnostics panels read.
+TOPIC_DIAGNOSTICS = "/diagnostics"
 #: std_srvs/Trigger on the render node: start an end-of-sequence round now.
 SERVICE_ADAPT = "/uda/adapt"
 #: std_srvs/Trigger on the mapper: write a map snapshot now; the response message is its path (the render node

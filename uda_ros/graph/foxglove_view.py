@@ -23,7 +23,7 @@ from foxglove.messages import Timestamp
 from uda_ros.constants import (FRAME_ID_MAP, TOPIC_COLOR, TOPIC_MULTIVIEW, TOPIC_POSE, TOPIC_PREDICTION,
                                TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED)
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
+from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.io.image_codec import matrix_to_quaternion, quaternion_to_matrix
 
 #: Where the label streams' NYU40-palette images are (ros_convert.color_topic of each label topic).
@@ -197,7 +197,8 @@ def progress_message(run_dir: Path) -> dict[str, Any]:
 
 def layout():
     """The Foxglove layout of config/foxglove_layout.json: the colour image and the four label streams, the 3D
-    scene (mesh, camera pose, map frame) and the trainer's progress. Topic names are the ROS topics'."""
+    scene (mesh, camera pose, map frame), the trainer's progress and the nodes' /diagnostics. Topic names are the
+    ROS topics'."""
     import foxglove.layouts as fl
 
     def image(title: str, topic: str):
@@ -214,6 +215,8 @@ def layout():
             topic_path=TOPIC_ROUND_STATUS, expansion="all"))),
         fl.SplitItem(content=fl.RawMessagesPanel(title="graph progress (live)", config=fl.RawMessagesConfig(
             topic_path=TOPIC_PROGRESS + ".status"))),
+        fl.SplitItem(content=fl.DiagnosticsSummaryPanel(title="node health", config=fl.DiagnosticsSummaryConfig(
+            topic_to_render=TOPIC_DIAGNOSTICS, sort_by_level=True))),
     ])
     bottom = fl.SplitContainer(direction="row", items=[fl.SplitItem(proportion=2, content=scene),
                                                        fl.SplitItem(proportion=1, content=status)])

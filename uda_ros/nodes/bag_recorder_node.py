@@ -23,7 +23,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_POSE,
                                TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED)
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_ROUND_STATUS
+from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_ROUND_STATUS
 from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
 from uda_ros.io.bag_writer import COMPRESSIONS, Rosbag2Writer
@@ -34,7 +34,7 @@ LABEL_TOPICS = [TOPIC_PREDICTION, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID, TOPIC_REF
 # The palette images, /camera/pose, the round status and the nodes' /diagnostics too, so that
 # config/foxglove_layout.json shows the recording (the colour image is in the input bag: open both).
 DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_MODEL_UPDATE, *map(rc.color_topic, LABEL_TOPICS),
-                  TOPIC_POSE, TOPIC_ROUND_STATUS, rc.TOPIC_DIAGNOSTICS]
+                  TOPIC_POSE, TOPIC_ROUND_STATUS, TOPIC_DIAGNOSTICS]
 
 
 def _time(duration) -> QosTime:

@@ -36,7 +36,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 
 from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, faults, rounds
+from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_KEYFRAME_DROP, TOPIC_NODE_STATUS, faults, rounds
 from uda_ros.graph.health import NodeHealth
 from uda_ros.graph.sync import StampRejected
 from uda_ros.graph.transfer import ChunkHeader, split
@@ -48,7 +48,6 @@ MARKER = "visualization_msgs/msg/Marker"
 TRIGGER = "std_srvs/srv/Trigger"
 CHUNK = "std_msgs/msg/UInt8MultiArray"
 DIAGNOSTICS = "diagnostic_msgs/msg/DiagnosticArray"
-TOPIC_DIAGNOSTICS = "/diagnostics"  # the ROS convention rqt_robot_monitor and Foxglove's Diagnostics panels read
 
 
 # --- messages ---------------------------------------------------------------------------------------

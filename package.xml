@@ -22,6 +22,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <!-- Python packages from PyPI (requirements.txt), with no rosdep key: foxglove-sdk (the live view),
        rosbags and mcap (bags), torch, open3d. -->
 

@@ -60,9 +60,7 @@ def test_a_stall_watch_gives_frames_and_the_stall_over_the_progress_fields():
     assert state.level() == h.OK
 
 
-def test_progress_stall_and_lost_frames_count_for_a_node_without_a_watch():
+def test_progress_counts_frames_and_lost_frames_of_a_node_without_a_watch():
     state = h.NodeHealth("bag_player_node", Clock())
     state.progress({"played": 7, "frames": 10, "lost": 1})
-    assert (state.frames_out, state.dropped, state.level()) == (7, 1, h.WARN)
-    state.progress({"played": 7, "stall": "segment: 0 frames in 31 s"})
-    assert state.level() == h.ERROR
+    assert (state.frames_in, state.frames_out, state.dropped, state.level()) == (0, 7, 1, h.WARN)

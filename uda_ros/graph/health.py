@@ -59,12 +59,12 @@ class NodeHealth:
             self.frames_in, self.frames_out, self.stall = inputs, outputs, stall
 
     def progress(self, fields: Mapping[str, Any]) -> None:
-        """The node's progress fields (report_progress): the counters among them that a stall watch does not give."""
+        """The node's progress fields (report_progress): the counters among them that a stall watch does not give
+        (every node that reports a stall has a watch)."""
         with self._lock:
             if not self._watched:
                 self.frames_out = _first(fields, OUT_FIELDS) or self.frames_out
                 self.frames_in = _first(fields, IN_FIELDS) or self.frames_in
-                self.stall = fields.get("stall") or None
             dropped = _first(fields, DROP_FIELDS)
             if dropped is not None and dropped > self.dropped:
                 self.dropped, self._dropped_at = dropped, self._clock()

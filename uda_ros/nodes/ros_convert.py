@@ -47,7 +47,6 @@ HEADER = "std_msgs/msg/Header"
 MARKER = "visualization_msgs/msg/Marker"
 TRIGGER = "std_srvs/srv/Trigger"
 CHUNK = "std_msgs/msg/UInt8MultiArray"
-DIAGNOSTICS = "diagnostic_msgs/msg/DiagnosticArray"
 
 
 # --- messages ---------------------------------------------------------------------------------------

@@ -16,7 +16,8 @@ KEYS = {"frames in", "frames out", "dropped", "queue", "warnings", "errors", "la
 
 
 @pytest.mark.ros
-def test_nodes_report_ok_idle_and_warn_after_a_bad_message_and_the_recorder_records_it(tmp_path, random_model, monkeypatch):
+def test_nodes_report_ok_idle_and_warn_after_a_bad_message_and_the_recorder_records_it(tmp_path, random_model,
+                                                                                       monkeypatch):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sensor_msgs.msg import Image

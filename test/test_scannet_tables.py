@@ -7,7 +7,7 @@ other eight of scene0000 .. scene0009 are absent, as in a partial download.
 from __future__ import annotations
 
 import json
-import os
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -21,6 +21,8 @@ from uda_ros.models.checkpoint import default_checkpoint_path
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "scannet_tables.sh"
 # 160x120 colour, 80x60 depth, converted at 160x120: the smallest images the renderer is quick on.
 SMALL = {"color_size": (160, 120), "depth_size": (80, 60)}
+#: Frames a sequence in the slow case: a map and an 80/20 split at both voxel sizes, in a few minutes.
+FRAMES = 24
 
 
 def download(root: Path, frames: int) -> Path:
@@ -120,7 +122,7 @@ def test_no_scene_or_a_bad_flag_is_one_line_and_exit_2(tmp_path):
 
 @pytest.mark.slow
 def test_all_strategies_both_voxel_sizes_and_what_makes_a_run_stale(tmp_path):
-    data, out = download(tmp_path / "scannet", 40), tmp_path / "out"
+    data, out = download(tmp_path / "scannet", FRAMES), tmp_path / "out"
     args = [*common(data, out), "--voxels", "0.05 0.03", "--epochs", "1"]
     first = run_script(*args, timeout=3000)
     assert first.returncode == 0, first.stderr[-3000:]
@@ -132,9 +134,11 @@ def test_all_strategies_both_voxel_sizes_and_what_makes_a_run_stale(tmp_path):
             assert report["config"]["voxel_size"] == (0.05 if name.endswith("5cm") else 0.03)
     reports = {p: p.stat().st_mtime_ns for p in out.glob("*/*/report.json")}
 
-    # A source downloaded again: that sequence is converted again and the runs on it are run again.
-    sens = data / "scans" / "scene0001_00" / "scene0001_00.sens"
-    os.utime(sens, ns=(sens.stat().st_atime_ns, sens.stat().st_mtime_ns + 10**9))
+    # A sequence downloaded again with other content: it is converted again and the runs on it run again
+    # (a run is current by its inputs' content, not their times); the other runs are kept.
+    scene = data / "scans" / "scene0001_00"
+    shutil.rmtree(scene)
+    fx.write_download(data, {"scene0001_00": fx.make_scene(FRAMES, seed=3, **SMALL)})
     again = run_script(*args, timeout=3000)
     assert again.returncode == 0, again.stderr[-3000:]
     changed = {p.parent.parent.name + "/" + p.parent.name for p, t in reports.items() if p.stat().st_mtime_ns != t}

@@ -506,13 +506,19 @@ def test_round_record_keeps_rounds_and_their_outcome_across_restarts(tmp_path):
     assert again.labels(1).root == tmp_path / "trainer" / "round_001" / "labels"
 
 
-def test_gather_round_reads_confidence_when_weighting_by_it_and_needs_it_of_every_keyframe(tmp_path):
+def three_keyframes(tmp_path):
+    """A frame store and round 0's labels holding keyframes 1, 2, 3 (2x2 images, Y^MC all 1)."""
     frames, record = FrameStore(tmp_path / "f"), RoundRecord(tmp_path / "trainer")
     labels = record.labels(0)
     img, rgb = np.ones((2, 2), np.uint8), np.zeros((2, 2, 3), np.uint8)
     for s in (1, 2, 3):
         frames.put_many(s, {"rgb": rgb, "pt": img, "gt": img})
         labels.put(s, "mc", img)
+    return frames, labels
+
+
+def test_gather_round_reads_confidence_when_weighting_by_it_and_needs_it_of_every_keyframe(tmp_path):
+    frames, labels = three_keyframes(tmp_path)
     labels.put(1, MC_CONFIDENCE, np.array([[255, 0], [128, 40]], np.uint8))  # values past 40 are no label ids
     labels.put(2, MC_CONFIDENCE, np.zeros((3, 3), np.uint8))  # wrong size: the keyframe is left out
     cfg = AdaptConfig(strategy="mc", strategies=("pt", "mc"), pseudo_weight="confidence")
@@ -528,12 +534,7 @@ def test_gather_round_reads_confidence_when_weighting_by_it_and_needs_it_of_ever
 
 
 def test_gather_round_leaves_out_unposed_keyframes_and_reads_hit_masks(tmp_path):
-    frames, record = FrameStore(tmp_path / "f"), RoundRecord(tmp_path / "trainer")
-    labels = record.labels(0)
-    img, rgb = np.ones((2, 2), np.uint8), np.zeros((2, 2, 3), np.uint8)
-    for s in (1, 2, 3):
-        frames.put_many(s, {"rgb": rgb, "pt": img, "gt": img})
-        labels.put(s, "mc", img)
+    frames, labels = three_keyframes(tmp_path)
     labels.put(1, MC_HIT, np.array([[1, 0], [0, 0]], np.uint8))
     labels.put(2, MC_HIT, np.zeros((3, 3), np.uint8))  # wrong size: left out of coverage only
     stamps, data = gather_round(Round(0, (1, 2, 3), False, unposed=(3,)), frames, labels,

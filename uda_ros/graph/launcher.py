@@ -347,7 +347,7 @@ class Launcher:
         fds = (self.plan.lock.fd,) if self.plan.lock.fd is not None else ()
         for node in self.plan.nodes:
             with open(self.plan.run / "logs" / f"{node}.log", "ab") as log:
-                # A session of their own: a Ctrl-C at the terminal reaches the launcher alone, which stops the nodes
+                # start_new_session: a Ctrl-C at the terminal reaches the launcher alone, which stops the nodes
                 # in order (the recorder last).
                 self.procs[node] = subprocess.Popen([sys.executable, "-m", f"uda_ros.nodes.{node}",
                                                      *self.plan.args[node]], stdout=log, stderr=subprocess.STDOUT,

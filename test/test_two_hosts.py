@@ -53,10 +53,12 @@ def finished(proc: subprocess.Popen, log: Path, run: Path, timeout: float) -> No
 
 
 def comparable(report: dict, runs: list[Path]) -> dict:
-    """The report without its timings and without the config entries that name a run directory."""
+    """The report without its timings, without the config entries that name a run directory, and with its
+    provenance less the command line and host (the trainer's argv names its run directory)."""
     config = {k: v for k, v in report["config"].items()
               if not (isinstance(v, str) and any(str(r) in v for r in runs))}
-    return {**{k: v for k, v in report.items() if k != "timing_s"}, "config": config}
+    provenance = {k: v for k, v in report["provenance"].items() if k not in ("argv", "host")}
+    return {**{k: v for k, v in report.items() if k != "timing_s"}, "config": config, "provenance": provenance}
 
 
 @pytest.mark.slow

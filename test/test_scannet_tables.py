@@ -7,7 +7,6 @@ other eight of scene0000 .. scene0009 are absent, as in a partial download.
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -136,9 +135,9 @@ def test_all_strategies_both_voxel_sizes_and_what_makes_a_run_stale(tmp_path):
 
     # A sequence downloaded again with other content: it is converted again and the runs on it run again
     # (a run is current by its inputs' content, not their times); the other runs are kept.
-    scene = data / "scans" / "scene0001_00"
-    shutil.rmtree(scene)
-    fx.write_download(data, {"scene0001_00": fx.make_scene(FRAMES, seed=3, **SMALL)})
+    scene, again_downloaded = data / "scans" / "scene0001_00", fx.make_scene(FRAMES, seed=3, **SMALL)
+    fx.write_sens(scene / "scene0001_00.sens", again_downloaded)
+    fx.write_label_zip(scene / "scene0001_00_2d-label-filt.zip", again_downloaded.labels)
     again = run_script(*args, timeout=3000)
     assert again.returncode == 0, again.stderr[-3000:]
     changed = {p.parent.parent.name + "/" + p.parent.name for p, t in reports.items() if p.stat().st_mtime_ns != t}

@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from uda_ros.eval.table import leader, mean_se  # noqa: E402
 from uda_ros.mapping.config import MapConfig  # noqa: E402
 
 #: The tables the README shows; when new tables are committed, point these at them and rerun the script.
@@ -133,22 +134,15 @@ def _frames(table: Table, kind: str) -> str:
 
 
 def _mean_se(x: np.ndarray) -> tuple[float, float]:
-    se = float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else float("nan")
-    return float(x.mean()), se
-
-
-def _best(values: np.ndarray) -> int | None:
-    """Column of the best mean, if its paired margin over the runner-up exceeds that margin's standard error."""
-    mean = values.mean(axis=0)
-    best, second = (int(i) for i in np.argsort(mean)[::-1][:2])
-    margin, se = _mean_se(values[:, best] - values[:, second])
-    return best if margin > se else None
+    """Mean and standard error of one column of per-room values (eval/table.py's rule)."""
+    mean, se = mean_se(x[:, None])
+    return float(mean[0]), float(se[0])
 
 
 def adapted_block(table: Table, title: str, paper: str = "") -> str:
     values = table.mean("adapted", ADAPTED)
     n = len(values)
-    best = _best(values)
+    best = leader(values)
     lines = [f"**{title}** (mIoU %, {_frames(table, 'test')} test frames a room) — {provenance_line(table)}", "",
              "| room | " + " | ".join(ADAPTED_NAMES) + " |", "|---|" + "---:|" * len(ADAPTED)]
     for name, v in zip(table.rooms, values, strict=True):

@@ -80,11 +80,15 @@ def test_a_host_without_the_trainer_sees_the_final_round_through_the_render_node
 def test_the_trainer_knows_when_the_segmentation_node_runs_its_model(tmp_path):
     from uda_ros.graph.progress import deployed
 
-    write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "sha256": None, "segmentation_sha256": None})
-    assert not deployed(read_progress(tmp_path))
-    write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "sha256": "ab" * 32,
-                                              "segmentation_sha256": "cd" * 32})
-    assert not deployed(read_progress(tmp_path))
-    write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "sha256": "ab" * 32,
-                                              "segmentation_sha256": "ab" * 32})
-    assert deployed(read_progress(tmp_path))
+    def trainer(**fields):
+        write_progress(tmp_path, "trainer_node", {"state": "done", "round": 0, "final": True, "sha256": "ab" * 32,
+                                                  "segmentation_sha256": "ab" * 32, **fields})
+        return deployed(read_progress(tmp_path))
+
+    assert trainer()
+    assert not trainer(sha256=None, segmentation_sha256=None)
+    assert not trainer(segmentation_sha256="cd" * 32)
+    # The report is written before the final model goes out: until then the trainer is still "training" the final
+    # round, or "done" with a round before it, and the segmentation node runs the source model the trainer names.
+    assert not trainer(state="training")
+    assert not trainer(final=False)

@@ -171,7 +171,8 @@ def final_state(progress: dict[str, dict[str, Any]]) -> str | None:
 
 
 def deployed(progress: dict[str, dict[str, Any]]) -> bool:
-    """Where the trainer runs: the segmentation node (as the trainer hears it, on any host) runs the model it
-    published last."""
+    """Where the trainer runs: the final round is done (so its model, if deploy hands it over, is published: the
+    report is written a moment before) and the segmentation node, as the trainer hears it on any host, runs it."""
     trainer = progress.get("trainer_node") or {}
-    return trainer.get("sha256") is not None and trainer.get("segmentation_sha256") == trainer["sha256"]
+    return (trainer.get("state") == "done" and bool(trainer.get("final")) and trainer.get("sha256") is not None
+            and trainer.get("segmentation_sha256") == trainer["sha256"])

@@ -125,7 +125,7 @@ class TrainerNode(Node):
         self.sequence = SequenceInfo()
         self._make_syncs()
         self.round: Round | None = None  # the round being collected or trained
-        self._state, self._state_round = "idle", None
+        self._state, self._state_round, self._state_final = "idle", None, False
         self._round_summary: dict = {}  # the last finished round's mIoU, for the console
         self._training: TrainingProgress | None = None
         self._last_label = self._round_started = 0.0
@@ -255,7 +255,7 @@ class TrainerNode(Node):
         return self.record.labels(rnd.index)
 
     def _status(self, rnd: Round, state: str, **extra) -> None:
-        self._state, self._state_round = state, rnd.index
+        self._state, self._state_round, self._state_final = state, rnd.index, rnd.final
         self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
         self._write_progress()
 
@@ -283,7 +283,7 @@ class TrainerNode(Node):
             except (OSError, ValueError) as exc:
                 self.get_logger().warning(f"round {info['round']}'s model not published again: {exc}")
                 return
-            self._status_pub.publish(rc.string(json.dumps({"round": info["round"], "state": "done", "sha256": sha256})))
+            self._status(self.record.announced(info["round"]), "done", sha256=sha256)
 
     def _resume_round(self) -> None:
         """After a restart: carry on with the round that was being collected or trained."""
@@ -375,8 +375,10 @@ class TrainerNode(Node):
         return self._training.add
 
     def _progress_fields(self) -> dict:
-        fields = {"state": self._state, "round": self._state_round, **self._round_summary,
-                  # run_graph.sh stops the trainer only once the segmentation node, wherever it runs, has its model.
+        fields = {"state": self._state, "round": self._state_round, "final": self._state_final,
+                  **self._round_summary,
+                  # uda-ros graph stops the trainer only once the final round is done and published and the
+                  # segmentation node, wherever it runs, runs its model.
                   "sha256": self._deployed,
                   "segmentation_sha256": self._nodes.get("segmentation_node", {}).get("model_sha256"),
                   "stall": self._stall.stalled}

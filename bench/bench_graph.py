@@ -54,9 +54,9 @@ class Camera:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from uda_ros.nodes import ros_convert as rc
+        from uda_ros.nodes import messages
 
-        self.rc = rc
+        self.messages = messages
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("bench_camera", context=self.ctx)
@@ -74,15 +74,15 @@ class Camera:
         from uda_ros.io import image_codec as codec
 
         def take(raw: bytes) -> None:
-            stamp = self.rc.stamp_of(codec.deserialize(raw, msgtype))
+            stamp = self.messages.stamp_of(codec.deserialize(raw, msgtype))
             with self._lock:
                 into[stamp] = time.monotonic()
 
-        self.node.create_subscription(self.rc.ros_type(msgtype), topic, take, self.rc.stream_qos(100), raw=True)
+        self.node.create_subscription(self.messages.ros_type(msgtype), topic, take, self.messages.stream_qos(100), raw=True)
 
     def publisher(self, topic: str, msgtype: str):
         if topic not in self.pubs:
-            self.pubs[topic] = self.node.create_publisher(self.rc.ros_type(msgtype), topic, self.rc.stream_qos(10))
+            self.pubs[topic] = self.node.create_publisher(self.messages.ros_type(msgtype), topic, self.messages.stream_qos(10))
         return self.pubs[topic]
 
     def spin(self, seconds: float, until=None) -> None:
@@ -166,7 +166,7 @@ def sim_frames(width: int, height: int, n: int):
 
 def messages(frame, stamp: int) -> list[tuple[str, str, bytes]]:
     from uda_ros.io import image_codec as codec
-    from uda_ros.nodes.ros_convert import encode
+    from uda_ros.nodes.messages import encode
 
     out = [("/camera/color/camera_info", codec.CAMERA_INFO, encode(codec.encode_camera_info(frame.intrinsics, stamp))),
            ("/camera/depth/image_raw", codec.IMAGE, encode(codec.encode_depth(frame.depth, stamp, "32FC1")))]
@@ -271,13 +271,13 @@ def bench(args: argparse.Namespace, frames: list, model: Path, tmp: Path, *, fox
         swap_at = {}
         copy = tmp / "swap.pt"  # another path, so the node really loads and swaps
         copy.write_bytes(model.read_bytes())
-        update = cam.node.create_publisher(cam.rc.ros_type("std_msgs/msg/String"), "/uda/model/update",
-                                           cam.rc.latched_qos())
+        update = cam.node.create_publisher(cam.messages.ros_type("std_msgs/msg/String"), "/uda/model/update",
+                                           cam.messages.latched_qos())
 
         def swap() -> None:
             time.sleep(len(frames) / rate / 3)
             swap_at["t"] = time.monotonic()
-            update.publish(cam.rc.string(str(copy)))
+            update.publish(cam.messages.string(str(copy)))
 
         threading.Thread(target=swap, daemon=True).start()
         cam.play([messages(f, s) for f, s in zip(frames, stamps, strict=True)], stamps, rate)

@@ -9,7 +9,7 @@ room's map snapshot at 5 cm (19.2 MiB) and 3 cm (50.9 MiB). Paths: `host`, sende
 this host with the graph's default DDS settings (LOCALHOST discovery; Fast DDS may use shared
 memory); `veth`, each in its own network namespace joined by a veth pair, with SUBNET discovery,
 so every byte goes over UDP as between two hosts (no bandwidth limit: a real link adds
-size / bandwidth). `veth` needs root. The sender is ros_convert.FilePublisher (what the trainer
+size / bandwidth). `veth` needs root. The sender is nodes/messages.FilePublisher (what the trainer
 uses), the receiver graph.transfer.Assembler + save + the safe loader (what the segmentation node
 uses). Printed per case: publishing time, first publish to verified bytes, writing them (atomic), and
 reading the checkpoint with torch.load(weights_only=True).
@@ -56,14 +56,14 @@ def send(path: Path, chunk_kb: int) -> None:
     """Publishes `path` once a receiver is there, prints when it started, then stays until killed (latched)."""
     import rclpy
 
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes.messages import FilePublisher
 
     rclpy.init()
     node = rclpy.create_node("bench_transfer_sender")
     while node.count_subscribers(TOPIC) == 0:
         time.sleep(0.05)
     time.sleep(0.5)  # discovery finishes both ways
-    sender = rc.FilePublisher(node, TOPIC, chunk_kb * 1024)
+    sender = FilePublisher(node, TOPIC, chunk_kb * 1024)
     t0 = time.time()
     header = sender.publish(path)
     print(json.dumps({"start": t0, "published": time.time(), "chunks": header.chunks}), flush=True)
@@ -73,11 +73,11 @@ def send(path: Path, chunk_kb: int) -> None:
 
 def receive(out: Path, checkpoint: bool) -> None:
     """Assembles one file, writes it atomically, reads it with the safe loader; prints the times and exits."""
+    from uda_ros.nodes.messages import CHUNK, chunk_qos, ros_type
     import rclpy
 
     from uda_ros.graph.transfer import Assembler, save
     from uda_ros.models.checkpoint import read_checkpoint  # imports torch: not in the load time
-    from uda_ros.nodes import ros_convert as rc
 
     rclpy.init()
     node = rclpy.create_node("bench_transfer_receiver")
@@ -85,11 +85,12 @@ def receive(out: Path, checkpoint: bool) -> None:
     done: dict = {}
 
     def take(raw: bytes) -> None:
-        header, data = rc.decode_chunk(raw, TOPIC)
+        from uda_ros.nodes.messages import decode_chunk
+        header, data = decode_chunk(raw, TOPIC)
         if (received := assembler.add(header, data)) is not None:
             done.update(verified=time.time(), data=received.data, sha256=header.sha256)
 
-    node.create_subscription(rc.ros_type(rc.CHUNK), TOPIC, take, rc.chunk_qos(), raw=True)
+    node.create_subscription(ros_type(CHUNK), TOPIC, take, chunk_qos(), raw=True)
     deadline = time.monotonic() + 600
     while "verified" not in done and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)

@@ -52,7 +52,7 @@ def test_camera_pose_as_transform_and_pose_gives_back_the_matrix():
 
 
 def test_mesh_marker_becomes_one_scene_entity_with_per_vertex_colours():
-    from uda_ros.nodes.ros_convert import mesh_marker
+    from uda_ros.nodes.messages import mesh_marker
 
     rng = np.random.default_rng(1)
     vertices, labels = rng.normal(size=(30, 3)), rng.integers(0, 41, 30)
@@ -75,7 +75,7 @@ def test_mesh_marker_becomes_one_scene_entity_with_per_vertex_colours():
 
 
 def test_a_bad_mesh_message_is_one_input_error_naming_the_topic():
-    from uda_ros.nodes.ros_convert import mesh_marker
+    from uda_ros.nodes.messages import mesh_marker
 
     raw = mesh_marker(np.zeros((3, 3)), np.zeros(3, int), STAMP, "map")
     with pytest.raises(InputError, match=f"^{TOPIC_MAP_MESH}: not a valid visualization_msgs/Marker"):

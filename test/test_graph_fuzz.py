@@ -80,7 +80,7 @@ def bad_stamp(rng: random.Random) -> int:
     return rng.randrange(BAG_START + 5 * 365 * 86400 * 10**9, (2**31 - 1) * 10**9)
 
 
-def malformed(topic: str, msgtype: str, stamp: int, rng: random.Random, rc):
+def malformed(topic: str, msgtype: str, stamp: int, rng: random.Random, messages):
     """One malformed message for `topic` (bytes, or a rosbags message to encode), stamped `stamp`."""
     garbage = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 64)))
     if rng.random() < 0.2:
@@ -132,16 +132,16 @@ class Fuzzer:
         import rclpy
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        from uda_ros.nodes import ros_convert as rc
+        from uda_ros.nodes import messages
 
-        self.rc, self.period = rc, period_s
+        self.messages, self.period = messages, period_s
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("fuzzer", context=self.ctx)
         kinds = [QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=r, durability=d)
                  for r in (ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT)
                  for d in (DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL)]
-        self.pubs = {topic: [self.node.create_publisher(rc.ros_type(msgtype), topic, q) for q in kinds]
+        self.pubs = {topic: [self.node.create_publisher(messages.ros_type(msgtype), topic, q) for q in kinds]
                      for topic, msgtype in TOPICS.items()}
         self.sent = 0
         self.error: BaseException | None = None
@@ -154,8 +154,8 @@ class Fuzzer:
         try:
             while not self._stop.wait(self.period):
                 for topic, msgtype in TOPICS.items():
-                    msg = malformed(topic, msgtype, bad_stamp(rng), rng, self.rc)
-                    self.pubs[topic][k % 4].publish(msg if isinstance(msg, bytes) else self.rc.encode(msg))
+                    msg = malformed(topic, msgtype, bad_stamp(rng), rng, self.messages)
+                    self.pubs[topic][k % 4].publish(msg if isinstance(msg, bytes) else self.messages.encode(msg))
                     self.sent += 1
                 k += 1
         except BaseException as exc:  # noqa: BLE001 - reported by the test, not lost in a daemon thread

@@ -138,17 +138,18 @@ def test_save_writes_the_bytes_under_the_final_name_only(payload, tmp_path):
 
 def test_chunk_messages_round_trip_through_cdr(payload):
     from uda_ros.errors import InputError
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.io import image_codec as codec
+    from uda_ros.nodes.messages import CHUNK, chunk_message, decode_chunk, encode
 
     chunks = list(split(payload, 4096))
-    decoded = [rc.decode_chunk(rc.chunk_message(h, d), "/uda/model/update/chunks") for h, d in chunks]
+    decoded = [decode_chunk(chunk_message(h, d), "/uda/model/update/chunks") for h, d in chunks]
     assert [(h, bytes(d)) for h, d in decoded] == [(h, bytes(d)) for h, d in chunks]
     assembler = Assembler(2**20, 30.0)
     assert [r for h, d in decoded if (r := assembler.add(h, d))][0].data == payload.read_bytes()
     with pytest.raises(InputError, match=r"^/uda/model/update/chunks: not a valid"):
-        rc.decode_chunk(b"\x00\x01", "/uda/model/update/chunks")
-    bad = rc.encode(rc.codec.typestore().types[rc.CHUNK](
-        layout=rc.codec.typestore().types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
+        decode_chunk(b"\x00\x01", "/uda/model/update/chunks")
+    bad = encode(codec.typestore().types[CHUNK](
+        layout=codec.typestore().types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
         data=np.zeros(3, np.uint8)))
     with pytest.raises(InputError, match="one layout dimension holding its header, got 0"):
-        rc.decode_chunk(bad, "/uda/model/update/chunks")
+        decode_chunk(bad, "/uda/model/update/chunks")

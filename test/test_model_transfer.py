@@ -28,7 +28,7 @@ def test_a_transfer_cut_halfway_leaves_the_robot_on_its_previous_model(tmp_path,
     from uda_ros.models.checkpoint import save_checkpoint
     from uda_ros.models.predictor import Predictor
     from uda_ros.models.registry import DEFAULT_MODEL, build_model
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes.messages import CHUNK, chunk_message, encode, latched_qos, ros_type, stream_qos
 
     torch.manual_seed(5)
     trained = tmp_path / "trainer_host" / "round_000" / "mc.pt"
@@ -45,16 +45,16 @@ def test_a_transfer_cut_halfway_leaves_the_robot_on_its_previous_model(tmp_path,
     g = Graph(tmp_path)
     node = g.probe_node(monkeypatch, "test_model_transfer")
     predictions: dict[int, np.ndarray] = {}
-    node.create_subscription(rc.ros_type(codec.IMAGE), TOPIC_PREDICTION, lambda raw: predictions.update(
+    node.create_subscription(ros_type(codec.IMAGE), TOPIC_PREDICTION, lambda raw: predictions.update(
         {codec.serialized_stamp_ns(raw): codec.decode_mono8(codec.deserialize(raw, codec.IMAGE), "p")}),
-        rc.stream_qos(), raw=True)
-    color = node.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_COLOR, rc.stream_qos())
+        stream_qos(), raw=True)
+    color = node.create_publisher(ros_type(codec.IMAGE), TOPIC_COLOR, stream_qos())
 
     def send(parts) -> None:
         """The chunks from a publisher that then goes away, as a trainer whose link drops (header None: raw bytes)."""
-        pub = node.create_publisher(rc.ros_type(rc.CHUNK), TOPIC_MODEL_CHUNKS, rc.latched_qos(len(chunks)))
+        pub = node.create_publisher(ros_type(CHUNK), TOPIC_MODEL_CHUNKS, latched_qos(len(chunks)))
         for header, data in parts:
-            pub.publish(data if header is None else rc.chunk_message(header, data))
+            pub.publish(data if header is None else chunk_message(header, data))
         deadline = time.monotonic() + 10
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -62,7 +62,7 @@ def test_a_transfer_cut_halfway_leaves_the_robot_on_its_previous_model(tmp_path,
         node.destroy_publisher(pub)
 
     def predicted(frame) -> np.ndarray:
-        color.publish(rc.encode(codec.encode_color(frame.rgb, frame.stamp_ns)))
+        color.publish(encode(codec.encode_color(frame.rgb, frame.stamp_ns)))
         deadline = time.monotonic() + 60
         while frame.stamp_ns not in predictions:
             assert time.monotonic() < deadline, g.log("segmentation_node")[-2000:]

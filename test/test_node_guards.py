@@ -45,10 +45,11 @@ class FakeNode:
 
 
 def test_bad_and_unexpected_messages_are_logged_throttled_with_a_count_and_one_traceback(monkeypatch):
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes import runtime
+    from uda_ros.nodes.runtime import WarnOnce, guarded, health
 
     node = FakeNode()
-    warn = rc.WarnOnce(node, period_s=60.0)
+    warn = WarnOnce(node, period_s=60.0)
     calls = []
 
     def handler(value):
@@ -58,7 +59,7 @@ def test_bad_and_unexpected_messages_are_logged_throttled_with_a_count_and_one_t
         if value == "bug":
             raise KeyError("no such key")
 
-    cb = rc.guarded(node, warn, "/t", handler)
+    cb = guarded(node, warn, "/t", handler)
     for _ in range(100):
         cb("bad")
         cb("bug")
@@ -70,17 +71,17 @@ def test_bad_and_unexpected_messages_are_logged_throttled_with_a_count_and_one_t
     assert w_level == "warning" and "frame at 12 ns is bad" in w_text and "[1 skipped" in w_text
     assert e_level == "error" and "KeyError" in e_text and "Traceback" in e_text
     clock = [time.monotonic() + 120.0]
-    monkeypatch.setattr(rc.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(runtime.time, "monotonic", lambda: clock[0])
     cb("bug")
     assert len(lines) == 3 and "[101 times so far, 201 skipped on this topic]" in lines[-1][1] and "Traceback" not in lines[-1][1]
     assert warn.counts["/t"] == 201
-    health = rc.health(node)  # every problem counts for /diagnostics, logged or throttled
-    assert (health.warnings, health.errors) == (100, 101) and "KeyError" in health.last_error
+    state = health(node)  # every problem counts for /diagnostics, logged or throttled
+    assert (state.warnings, state.errors) == (100, 101) and "KeyError" in state.last_error
 
 
 def test_json_state_topics_are_schema_checked():
     from uda_ros.io import image_codec as codec
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes.messages import json_object, string
 
     for text in ("[1, 2]", '{"round": 0}', '{"round": "0", "state": "done"}', '{"round": 0, "state": "lost"}',
                  '{"round": true, "state": "done"}', "not json"):
@@ -97,10 +98,10 @@ def test_json_state_topics_are_schema_checked():
             Round.from_json(text)
     good = Round(1, (5, 7), True, "map.npz", 3, 0.05)
     assert Round.from_json(good.to_json()) == good
-    raw = rc.string("[1, 2]")
+    raw = string("[1, 2]")
     with pytest.raises(InputError, match="/uda/x: expected a JSON object"):
-        rc.json_object(raw, "/uda/x", {"a": int})
-    assert rc.json_object(rc.string('{"a": 1}'), "/uda/x", {"a": int}) == {"a": 1}
+        json_object(raw, "/uda/x", {"a": int})
+    assert json_object(string('{"a": 1}'), "/uda/x", {"a": int}) == {"a": 1}
     assert codec.STRING
 
 
@@ -130,16 +131,17 @@ class FakeClient:
 
 
 def test_trigger_calls_answer_or_say_why_not():
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes.messages import TRIGGER, ros_type
+    from uda_ros.nodes.runtime import call_trigger
 
-    answer = rc.ros_type(rc.TRIGGER).Response(success=True, message="/runs/map.npz")
+    answer = ros_type(TRIGGER).Response(success=True, message="/runs/map.npz")
     client = FakeClient(True, answer)
-    assert rc.call_trigger(client, 5.0, 1.0) is answer and client.waited == [5.0]
+    assert call_trigger(client, 5.0, 1.0) is answer and client.waited == [5.0]
     with pytest.raises(TimeoutError, match="^service not available after 3 s$"):
-        rc.call_trigger(FakeClient(False, answer), 3.0, 1.0)
+        call_trigger(FakeClient(False, answer), 3.0, 1.0)
     t0 = time.monotonic()
     with pytest.raises(TimeoutError, match="^no answer within 0 s$"):
-        rc.call_trigger(FakeClient(True, None), 3.0, 0.2)
+        call_trigger(FakeClient(True, None), 3.0, 0.2)
     assert time.monotonic() - t0 < 2.0
 
 
@@ -147,16 +149,16 @@ def test_colour_transport_and_torch_threads_parameters(monkeypatch):
     import torch
 
     from uda_ros.io import image_codec as codec
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes.parameters import color_input, set_torch_threads
 
-    assert rc.color_input("raw", "/c", "/c/compressed") == ("/c", codec.IMAGE)
-    assert rc.color_input("compressed", "/c", "/c/compressed") == ("/c/compressed", codec.COMPRESSED_IMAGE)
+    assert color_input("raw", "/c", "/c/compressed") == ("/c", codec.IMAGE)
+    assert color_input("compressed", "/c", "/c/compressed") == ("/c/compressed", codec.COMPRESSED_IMAGE)
     with pytest.raises(InputError, match="^color_transport must be raw or compressed, got 'theora'$"):
-        rc.color_input("theora", "/c", "/c/compressed")
+        color_input("theora", "/c", "/c/compressed")
     calls = []
     monkeypatch.setattr(torch, "set_num_threads", calls.append)
-    rc.set_torch_threads(0)
-    rc.set_torch_threads(3)
+    set_torch_threads(0)
+    set_torch_threads(3)
     assert calls == [3]
 
 
@@ -183,7 +185,7 @@ def test_the_trainer_leaves_out_keyframes_whose_stored_arrays_do_not_fit(tmp_pat
 NODE = textwrap.dedent('''
     import sys, threading, time
     from rclpy.node import Node
-    from uda_ros.nodes import ros_convert as rc
+    from uda_ros.nodes.runtime import run
 
     class Probe(Node):
         def __init__(self):
@@ -200,7 +202,7 @@ NODE = textwrap.dedent('''
             time.sleep(0.5)
             raise OSError(28, "No space left on device")
 
-    rc.run(Probe)
+    run(Probe)
 ''')
 
 

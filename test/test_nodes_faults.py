@@ -23,11 +23,11 @@ class Probe:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from uda_ros.nodes import ros_convert as rc
+        from uda_ros.nodes import messages
 
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-        self.rc = rc
+        self.messages = messages
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node("fault_probe", context=self.ctx)
@@ -38,14 +38,14 @@ class Probe:
 
     def publisher(self, topic: str, msgtype: str):
         if topic not in self.pubs:
-            self.pubs[topic] = self.node.create_publisher(self.rc.ros_type(msgtype), topic, self.rc.stream_qos(10))
+            self.pubs[topic] = self.node.create_publisher(self.messages.ros_type(msgtype), topic, self.messages.stream_qos(10))
         return self.pubs[topic]
 
     def listen(self, topic: str, msgtype: str) -> None:
         self.heard[topic] = []
-        self.node.create_subscription(self.rc.ros_type(msgtype), topic,
+        self.node.create_subscription(self.messages.ros_type(msgtype), topic,
                                       lambda raw: self.heard[topic].append(codec.deserialize(raw, msgtype)),
-                                      self.rc.stream_qos(100), raw=True)
+                                      self.messages.stream_qos(100), raw=True)
 
     def spin(self, seconds: float, until=None) -> None:
         deadline = time.monotonic() + seconds
@@ -58,7 +58,7 @@ class Probe:
         assert all(p.get_subscription_count() > 0 for p in pubs), "nodes did not subscribe in time"
 
     def send(self, topic: str, msgtype: str, msg) -> None:
-        self.publisher(topic, msgtype).publish(msg if isinstance(msg, bytes) else self.rc.encode(msg))
+        self.publisher(topic, msgtype).publish(msg if isinstance(msg, bytes) else self.messages.encode(msg))
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -98,7 +98,7 @@ def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, rando
         probe.spin(3.0)  # for the nodes' own publishers and subscribers to match, as the player's start delay
 
         def heard(topic, stamp):
-            return stamp in {probe.rc.stamp_of(m) for m in probe.heard[topic]}
+            return stamp in {probe.messages.stamp_of(m) for m in probe.heard[topic]}
 
         def send_frame(stamp, pose=None, **kw):
             for topic, (msgtype, msg) in frame_messages(stamp, **kw).items():
@@ -120,7 +120,7 @@ def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, rando
         probe.send("/camera/depth/image_raw", codec.IMAGE, codec.encode_depth(np.ones((120, 160), np.float32), s // 2))
         send_frame(6 * s)  # a good frame last: the graph still works
 
-        acks = {probe.rc.stamp_of(m): m.frame_id for m in probe.heard["/uda/map/integrated"]}
+        acks = {probe.messages.stamp_of(m): m.frame_id for m in probe.heard["/uda/map/integrated"]}
         assert acks.get(s) == "integrated" and acks.get(6 * s) == "integrated", acks
         assert acks.get(4 * s) == "skipped" and acks.get(5 * s) == "skipped", acks
         assert {codec.stamp_ns(m) for m in probe.heard["/uda/labels/prediction"]} >= {s, 4 * s, 5 * s, 6 * s}

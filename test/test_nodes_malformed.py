@@ -23,7 +23,7 @@ LATCHED = (TOPIC_SEQUENCE, TOPIC_ROUND, TOPIC_ROUND_STATUS)
 class LatchingProbe(Probe):
     def publisher(self, topic: str, msgtype: str):
         if topic not in self.pubs and topic in LATCHED:  # transient-local subscribers hear only such publishers
-            self.pubs[topic] = self.node.create_publisher(self.rc.ros_type(msgtype), topic, self.rc.latched_qos())
+            self.pubs[topic] = self.node.create_publisher(self.messages.ros_type(msgtype), topic, self.messages.latched_qos())
         return super().publisher(topic, msgtype)
 
 
@@ -66,10 +66,10 @@ def test_malformed_messages_to_render_refine_trainer_and_player_are_skipped(tmp_
             probe.spin(0.3)
 
         garbage = b"\x00\x01\x00\x00 not a message"
-        send(TOPIC_SEQUENCE, string, probe.rc.string("[1, 2]"))
-        send(TOPIC_SEQUENCE, string, probe.rc.string('{"test_start_ns": "soon"}'))
-        send(TOPIC_ROUND, string, probe.rc.string("[1, 2]"))
-        send(TOPIC_ROUND, string, probe.rc.string('{"index": 0, "keyframes": [5, 1], "final": true}'))
+        send(TOPIC_SEQUENCE, string, probe.messages.string("[1, 2]"))
+        send(TOPIC_SEQUENCE, string, probe.messages.string('{"test_start_ns": "soon"}'))
+        send(TOPIC_ROUND, string, probe.messages.string("[1, 2]"))
+        send(TOPIC_ROUND, string, probe.messages.string('{"index": 0, "keyframes": [5, 1], "final": true}'))
         info = codec.encode_camera_info(_k(), 1)
         info.k = np.full(9, math.nan)  # NaN intrinsics
         send("/camera/color/camera_info", codec.CAMERA_INFO, info)
@@ -84,9 +84,9 @@ def test_malformed_messages_to_render_refine_trainer_and_player_are_skipped(tmp_
         send("/camera/color/image_raw", codec.IMAGE, garbage)
         send("/uda/map/integrated", header, garbage)
         probe.spin(4.0)  # (a trainer that took a bad round would publish its own status by now)
-        send(TOPIC_ROUND_STATUS, string, probe.rc.string('{"round": "zero", "state": "done"}'))
+        send(TOPIC_ROUND_STATUS, string, probe.messages.string('{"round": "zero", "state": "done"}'))
         send(TOPIC_ROUND_STATUS, string, garbage)
-        send(TOPIC_ROUND_STATUS, string, probe.rc.string("[1, 2]"))  # the case: render_node exited 1
+        send(TOPIC_ROUND_STATUS, string, probe.messages.string("[1, 2]"))  # the case: render_node exited 1
         probe.spin(3.0)  # render_node's timer runs six times over the state it kept
         assert all(g.alive(n) for n in ("render_node", "refine_node", "trainer_node")), {
             n: g.log(n)[-2000:] for n in g.procs}

@@ -23,7 +23,7 @@ TOPIC_MAP_INTEGRATED = "/uda/map/integrated"
 #: visualization_msgs/Marker TRIANGLE_LIST of the semantic map, NYU40 colours.
 TOPIC_MAP_MESH = "/uda/map/mesh"
 #: std_msgs/UInt8MultiArray, latched (the newest file's chunks): the deployed checkpoint's bytes, beside its path on
-#: /uda/model/update, for a segmentation node on another host (graph/transfer.py, ros_convert.FilePublisher).
+#: /uda/model/update, for a segmentation node on another host (graph/transfer.py, nodes/messages.FilePublisher).
 TOPIC_MODEL_CHUNKS = "/uda/model/update/chunks"
 #: std_msgs/String JSON {"node": name, ...its counters}, latched per node: what RUN_DIR/status/<node>.json holds,
 #: for the trainer's report (the other nodes' settings and busy seconds) when they run on other hosts.

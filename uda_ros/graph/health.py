@@ -2,7 +2,7 @@
 
 ROS-free, so the rule is tested without a graph: ERROR while the node reports a stall (faults.StallWatch) or
 after an error in the last RECENT_S, WARN after a warning or a newly dropped frame in that time, else OK.
-The nodes feed it from what they count already: their warnings and errors (ros_convert.WarnOnce), their
+The nodes feed it from what they count already: their warnings and errors (nodes/runtime.WarnOnce), their
 stall watch (inputs, outputs) and their progress fields (report_progress).
 """
 

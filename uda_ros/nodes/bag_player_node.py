@@ -33,14 +33,17 @@ from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.sim_rooms import played_rooms
 from uda_ros.io.split import adapt_count, restamped, shift_to_follow
 from uda_ros.io.topics import BagTopics
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import (TRIGGER, decode, encode, latched_qos, ros_type, stamp_of, state_qos, stream_qos,
+                                    string)
+from uda_ros.nodes.parameters import declare, declare_faults
+from uda_ros.nodes.runtime import WarnOnce, call_trigger, guarded, report_progress, run
 from uda_ros.pipeline.config import AdaptConfig
 
 
 class BagPlayerNode(Node):
     def __init__(self) -> None:
         super().__init__("bag_player_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         bag = p("bag", "", "contract bag to play (rosbag2 directory or .mcap)")
         self.rate = p("rate", 0.0, "real-time factor (0: as fast as flow control allows)")
         self.test_rate = p("test_rate", -1.0, "real-time factor of the test frames, which are only evaluated "
@@ -71,7 +74,7 @@ class BagPlayerNode(Node):
         depth = p("qos_depth", 10, "publisher queue depth")
         self.passes = p("passes", 1, "times the bag is played in a row; each pass after the first goes back in time, "
                                      "which the nodes handle as on_time_jump says (a resumed player resumes the first)")
-        self.faults = rc.declare_faults(self, ("on_time_jump",))
+        self.faults = declare_faults(self, ("on_time_jump",))
         if not bag:
             raise InputError("parameter bag is required (bag:=PATH)")
         if self.color_format not in codec.COLOR_FORMATS or self.depth_encoding not in codec.DEPTH_ENCODINGS:
@@ -112,28 +115,28 @@ class BagPlayerNode(Node):
         self.ack_timeouts = 0
         self.lost = 0  # frames given up on after resend_attempts (report.json frames.lost)
         self._stop = threading.Event()
-        self._warn = rc.WarnOnce(self)
-        self._write_progress = rc.report_progress(self, run_dir, lambda: {
+        self._warn = WarnOnce(self)
+        self._write_progress = report_progress(self, run_dir, lambda: {
             "played": self.sent, "frames": self.sequence.frames * self.passes, "lost": self.lost})
 
         t = self.topics
-        qos = rc.stream_qos(depth)
+        qos = stream_qos(depth)
         color_topic, color_type = ((t.color_compressed, codec.COMPRESSED_IMAGE)
                                    if self.color_format in ("jpeg", "png") else (t.color, codec.IMAGE))
-        self._pubs = {name: self.create_publisher(rc.ros_type(msgtype), topic, qos) for name, topic, msgtype in (
+        self._pubs = {name: self.create_publisher(ros_type(msgtype), topic, qos) for name, topic, msgtype in (
             ("color", color_topic, color_type), ("depth", t.depth, codec.IMAGE), ("info", t.camera_info, codec.CAMERA_INFO),
             ("pose", t.pose, codec.POSE_STAMPED), ("gt", t.semantic_gt, codec.IMAGE), ("instance", t.instance_gt, codec.IMAGE))}
-        self._seq_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_SEQUENCE, rc.latched_qos())
-        self._seq_pub.publish(rc.string(self.sequence.to_json()))
-        self._adapt = self.create_client(rc.ros_type(rc.TRIGGER), SERVICE_ADAPT)
+        self._seq_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_SEQUENCE, latched_qos())
+        self._seq_pub.publish(string(self.sequence.to_json()))
+        self._adapt = self.create_client(ros_type(TRIGGER), SERVICE_ADAPT)
         self._rounds = [-1, -1]  # the newest round announced, the newest over (done or failed)
         self._round_over = threading.Event()
         if self.pause_for_rounds:
-            self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND,
-                                     rc.guarded(self, self._warn, TOPIC_ROUND, self._on_round), rc.state_qos(), raw=True)
-            self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS,
-                                     rc.guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_round_status),
-                                     rc.state_qos(), raw=True)
+            self.create_subscription(ros_type(codec.STRING), TOPIC_ROUND,
+                                     guarded(self, self._warn, TOPIC_ROUND, self._on_round), state_qos(), raw=True)
+            self.create_subscription(ros_type(codec.STRING), TOPIC_ROUND_STATUS,
+                                     guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_round_status),
+                                     state_qos(), raw=True)
         self.get_logger().info(f"{bag}: {len(stamps)} frames, {self.sequence.adapt_frames} adapt, test from "
                                f"{self.sequence.test_start_ns} ns" + (f"; resuming after {self.resume_after} ns"
                                                                       if self.resume_after >= 0 else ""))
@@ -143,10 +146,10 @@ class BagPlayerNode(Node):
     # --- rounds (pause_for_rounds) ------------------------------------------------------------------
 
     def _on_round(self, raw: bytes) -> None:
-        self._rounds[0] = max(self._rounds[0], Round.from_json(rc.decode(raw, codec.STRING, TOPIC_ROUND).data).index)
+        self._rounds[0] = max(self._rounds[0], Round.from_json(decode(raw, codec.STRING, TOPIC_ROUND).data).index)
 
     def _on_round_status(self, raw: bytes) -> None:
-        status = parse_round_status(rc.decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
+        status = parse_round_status(decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
         if status["state"] in ("done", "failed"):
             self._rounds[1] = max(self._rounds[1], status["round"])
             self._round_over.set()
@@ -176,13 +179,13 @@ class BagPlayerNode(Node):
             if msgtype is None:
                 raise InputError(f"{topic}: nobody publishes it; cannot use it for flow control")
             self._acks[topic] = set()
-            self.create_subscription(rc.ros_type(msgtype), topic,
-                                     rc.guarded(self, self._warn, topic, self._on_ack(topic, msgtype)),
-                                     rc.stream_qos(100), raw=True)
+            self.create_subscription(ros_type(msgtype), topic,
+                                     guarded(self, self._warn, topic, self._on_ack(topic, msgtype)),
+                                     stream_qos(100), raw=True)
 
     def _on_ack(self, topic: str, msgtype: str):
         def take(raw: bytes) -> None:
-            stamp = rc.stamp_of(rc.decode(raw, msgtype, topic))
+            stamp = stamp_of(decode(raw, msgtype, topic))
             with self._acked:
                 self._acks[topic].add(stamp)
                 self._acked.notify_all()
@@ -242,15 +245,15 @@ class BagPlayerNode(Node):
 
     def _publish(self, frame) -> None:
         s, pub = frame.stamp_ns, self._pubs
-        pub["info"].publish(rc.encode(codec.encode_camera_info(frame.intrinsics, s)))
-        pub["depth"].publish(rc.encode(codec.encode_depth(frame.depth, s, self.depth_encoding)))
+        pub["info"].publish(encode(codec.encode_camera_info(frame.intrinsics, s)))
+        pub["depth"].publish(encode(codec.encode_depth(frame.depth, s, self.depth_encoding)))
         if frame.pose is not None:
-            pub["pose"].publish(rc.encode(codec.encode_pose(frame.pose, s)))
+            pub["pose"].publish(encode(codec.encode_pose(frame.pose, s)))
         if frame.semantic_gt is not None:
-            pub["gt"].publish(rc.encode(codec.encode_mono8(frame.semantic_gt, s)))
+            pub["gt"].publish(encode(codec.encode_mono8(frame.semantic_gt, s)))
         if frame.instance_gt is not None:
-            pub["instance"].publish(rc.encode(codec.encode_instance(frame.instance_gt, s)))
-        pub["color"].publish(rc.encode(codec.encode_color(frame.rgb, s, self.color_format)))
+            pub["instance"].publish(encode(codec.encode_instance(frame.instance_gt, s)))
+        pub["color"].publish(encode(codec.encode_color(frame.rgb, s, self.color_format)))
 
     def _frames(self):
         for n in range(self.passes):
@@ -302,7 +305,7 @@ class BagPlayerNode(Node):
 
     def _call_adapt(self) -> None:
         try:
-            response = rc.call_trigger(self._adapt, self.adapt_timeout, self.adapt_timeout)
+            response = call_trigger(self._adapt, self.adapt_timeout, self.adapt_timeout)
         except TimeoutError as exc:
             self.get_logger().error(f"{SERVICE_ADAPT}: {exc}")
             return
@@ -316,7 +319,7 @@ class BagPlayerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(BagPlayerNode, args)
+    run(BagPlayerNode, args)
 
 
 if __name__ == "__main__":

@@ -28,12 +28,14 @@ from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
 from uda_ros.io.bag_writer import COMPRESSIONS, Rosbag2Writer
 from uda_ros.io.outputs import BAG_MARKER, write_marker
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import color_topic, ros_type
+from uda_ros.nodes.parameters import declare
+from uda_ros.nodes.runtime import WarnOnce, guarded, run
 
 LABEL_TOPICS = [TOPIC_PREDICTION, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED]
 # The palette images, /camera/pose, the round status and the nodes' /diagnostics too, so that
 # config/foxglove_layout.json shows the recording (the colour image is in the input bag: open both).
-DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_MODEL_UPDATE, *map(rc.color_topic, LABEL_TOPICS),
+DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_MODEL_UPDATE, *map(color_topic, LABEL_TOPICS),
                   TOPIC_POSE, TOPIC_ROUND_STATUS, TOPIC_DIAGNOSTICS]
 
 
@@ -60,13 +62,13 @@ def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
 
 
 class BagRecorderNode(Node):
-    #: Seconds the node goes on recording after SIGINT/SIGTERM (rc.run): messages sent just before the graph
+    #: Seconds the node goes on recording after SIGINT/SIGTERM (run): messages sent just before the graph
     #: stopped (the last model update) may still wait in the queue behind a burst of label images.
     drain_s = 1.0
 
     def __init__(self) -> None:
         super().__init__("bag_recorder_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         output = p("output", "", "rosbag2 directory to write (must not exist yet)")
         self.wanted = p("topics", DEFAULT_TOPICS, "topics to record")
         self._depth = p("qos_depth", 1000, "subscription queue depth (recording should not lose messages)")
@@ -82,7 +84,7 @@ class BagRecorderNode(Node):
         tmp = self._tmp = self._stack.enter_context(atomic_path(self.output, overwrite=False))
         self._writer = Rosbag2Writer(tmp, compression)
         self._writer.open()
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
         self._discover()
         self.create_timer(1.0, self._discover)
         self.create_timer(10.0, self._report)
@@ -100,7 +102,7 @@ class BagRecorderNode(Node):
                 topic, msgtype, typestore=codec.typestore(), offered_qos_profiles=[bag_qos(q) for q in offered])
             self.counts[topic] = 0
             qos = subscription_qos(offered, self._depth)
-            self.create_subscription(rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, self._on_message(topic)),
+            self.create_subscription(ros_type(msgtype), topic, guarded(self, self._warn, topic, self._on_message(topic)),
                                      qos, raw=True)
             self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
                                    f"{qos.durability.name.lower()})")
@@ -124,7 +126,7 @@ class BagRecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(BagRecorderNode, args)
+    run(BagRecorderNode, args)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,9 @@ from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.graph import foxglove_view as fv
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import MARKER, decode, latched_qos, ros_type, stream_qos
+from uda_ros.nodes.parameters import color_input, declare
+from uda_ros.nodes.runtime import WarnOnce, guarded, run
 
 
 @dataclass
@@ -51,7 +53,7 @@ class Stream:
 class FoxgloveBridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("foxglove_bridge_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         host = p("host", "127.0.0.1", "address to serve on (127.0.0.1: this host only)")
         port = p("port", 8765, "WebSocket port (0: any free port, logged)")
         self.run_dir = Path(p("run_dir", "runs/graph", "run directory whose RUN_DIR/status is served on /uda/progress"))
@@ -65,25 +67,25 @@ class FoxgloveBridgeNode(Node):
         mesh_topic = p("mesh_topic", TOPIC_MAP_MESH, "visualization_msgs/Marker TRIANGLE_LIST of the semantic map")
         status_topic = p("round_status_topic", TOPIC_ROUND_STATUS, "the trainer's std_msgs/String JSON round status")
         progress_period = p("progress_period_s", 2.0, "seconds between /uda/progress messages (0: off)")
-        qos = rc.stream_qos(p("qos_depth", 2, "image and pose subscription queue depth"),
+        qos = stream_qos(p("qos_depth", 2, "image and pose subscription queue depth"),
                             p("qos_reliability", "best_effort", "best_effort (a slow viewer never holds a publisher "
                                                                 "up) or reliable"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        color = rc.color_input(transport, color_topic, compressed_topic)
+        color = color_input(transport, color_topic, compressed_topic)
 
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
         self.streams = [self._image_stream(topic, msgtype, qos)
                         for topic, msgtype in [color] + [(t, codec.IMAGE) for t in label_topics]]
         pose_channel, tf_channel = fc.PoseInFrameChannel(pose_topic), fc.FrameTransformChannel(fv.TOPIC_TF)
         self.streams.append(Stream(pose_topic, codec.POSE_STAMPED, qos, [pose_channel, tf_channel],
                                    self._pose(pose_topic, pose_channel, tf_channel)))
         mesh_channel = fc.SceneUpdateChannel(mesh_topic)
-        self.streams.append(Stream(mesh_topic, rc.MARKER, rc.latched_qos(), [mesh_channel],
+        self.streams.append(Stream(mesh_topic, MARKER, latched_qos(), [mesh_channel],
                                    lambda raw: mesh_channel.log(fv.scene_update(fv.marker_arrays(raw, mesh_topic)))))
         status_channel = foxglove.Channel(status_topic, message_encoding="json")
-        self.streams.append(Stream(status_topic, codec.STRING, rc.latched_qos(), [status_channel],
+        self.streams.append(Stream(status_topic, codec.STRING, latched_qos(), [status_channel],
                                    lambda raw: status_channel.log(fv.round_status(
-                                       rc.decode(raw, codec.STRING, status_topic).data))))
+                                       decode(raw, codec.STRING, status_topic).data))))
         self._progress = foxglove.Channel(fv.TOPIC_PROGRESS, message_encoding="json")
         try:
             self.server = foxglove.start_server(name="uda_ros", host=host, port=port)
@@ -93,21 +95,21 @@ class FoxgloveBridgeNode(Node):
                                f"(layout: config/foxglove_layout.json)")
         self.create_timer(0.5, self._follow_viewers)
         if progress_period > 0:
-            self.create_timer(progress_period, rc.guarded(self, self._warn, fv.TOPIC_PROGRESS, self._send_progress))
+            self.create_timer(progress_period, guarded(self, self._warn, fv.TOPIC_PROGRESS, self._send_progress))
         self.create_timer(log_period, self._report)
 
     def _image_stream(self, topic: str, msgtype: str, qos: QoSProfile) -> Stream:
         channel = fc.RawImageChannel(topic)
 
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, msgtype, topic)
+            msg = decode(raw, msgtype, topic)
             channel.log(fv.raw_image(codec.decode_color(msg, topic), codec.stamp_ns(msg), msg.header.frame_id))
 
         return Stream(topic, msgtype, qos, [channel], take)
 
     def _pose(self, topic: str, pose_channel, tf_channel) -> Callable[[bytes], None]:
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, codec.POSE_STAMPED, topic)
+            msg = decode(raw, codec.POSE_STAMPED, topic)
             T, stamp = codec.decode_pose(msg), codec.stamp_ns(msg)
             if T is None:
                 raise InputError(f"{topic}: pose at {stamp} ns has NaN/inf values; not shown")
@@ -122,7 +124,7 @@ class FoxgloveBridgeNode(Node):
             wanted = s.wanted()
             if wanted and s.subscription is None:
                 s.subscription = self.create_subscription(
-                    rc.ros_type(s.msgtype), s.topic, rc.guarded(self, self._warn, s.topic, self._forward(s)), s.qos,
+                    ros_type(s.msgtype), s.topic, guarded(self, self._warn, s.topic, self._forward(s)), s.qos,
                     raw=True)
                 self.get_logger().info(f"a viewer watches {s.topic}: subscribed")
             elif not wanted and s.subscription is not None:
@@ -150,7 +152,7 @@ class FoxgloveBridgeNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(FoxgloveBridgeNode, args)
+    run(FoxgloveBridgeNode, args)
 
 
 if __name__ == "__main__":

@@ -23,13 +23,16 @@ from uda_ros.io import image_codec as codec
 from uda_ros.mapping.config import MapConfig
 from uda_ros.mapping.mesh_preview import mesh_preview
 from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import (HEADER, MARKER, TRIGGER, decode, latched_qos, mesh_marker, ros_type, stamp_header,
+                                    state_qos, stream_qos)
+from uda_ros.nodes.parameters import declare, declare_faults
+from uda_ros.nodes.runtime import WarnOnce, guarded, report_progress, run, watch_stall
 
 
 class MappingNode(Node):
     def __init__(self) -> None:
         super().__init__("mapping_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         self.depth_topic = p("depth_topic", TOPIC_DEPTH, "depth image (16UC1 mm or 32FC1 m), registered to colour")
         self.pose_topic = p("pose_topic", TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
         self.pred_topic = p("prediction_topic", TOPIC_PREDICTION, "Y* mono8 labels to fuse")
@@ -45,10 +48,10 @@ class MappingNode(Node):
         mesh_period = p("mesh_period_s", 5.0, "seconds between mesh markers (0: off)")
         self.mesh_max_triangles = p("mesh_max_triangles", 30000, "triangles per mesh marker at most")
         capacity = p("sync_capacity", 30, "messages buffered per topic while waiting for the rest of a frame")
-        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        self.faults = rc.declare_faults(self)
+        self.faults = declare_faults(self)
 
         self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
         self.tsdf = None
@@ -67,43 +70,43 @@ class MappingNode(Node):
         self._since_snapshot = 0
         self.integrate_s = 0.0  # summed integration time, as `uda-ros adapt` times its integrate stage
         self._mesh_integrated = 0  # an empty map has no mesh to show
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
         self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=capacity)
         self.received = 0  # frame parts that arrived, for the stall check
 
-        self._ack = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_MAP_INTEGRATED, rc.stream_qos(100))
-        self._mesh = self.create_publisher(rc.ros_type(rc.MARKER), TOPIC_MAP_MESH, rc.latched_qos())
-        self.create_service(rc.ros_type(rc.TRIGGER), SERVICE_MAP_SNAPSHOT, self._on_snapshot)
-        self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
-                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.state_qos(), raw=True)
-        self.create_subscription(rc.ros_type(codec.CAMERA_INFO), info_topic,
-                                 rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
+        self._ack = self.create_publisher(ros_type(HEADER), TOPIC_MAP_INTEGRATED, stream_qos(100))
+        self._mesh = self.create_publisher(ros_type(MARKER), TOPIC_MAP_MESH, latched_qos())
+        self.create_service(ros_type(TRIGGER), SERVICE_MAP_SNAPSHOT, self._on_snapshot)
+        self.create_subscription(ros_type(codec.STRING), TOPIC_SEQUENCE,
+                                 guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), state_qos(), raw=True)
+        self.create_subscription(ros_type(codec.CAMERA_INFO), info_topic,
+                                 guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
         for topic, decoder, msgtype in ((self.depth_topic, codec.decode_depth, codec.IMAGE),
                                         (self.pose_topic, None, codec.POSE_STAMPED),
                                         (self.pred_topic, codec.decode_mono8, codec.IMAGE)):
-            self.create_subscription(rc.ros_type(msgtype), topic,
-                                     rc.guarded(self, self._warn, topic, self._on_part(topic, msgtype, decoder)), qos,
+            self.create_subscription(ros_type(msgtype), topic,
+                                     guarded(self, self._warn, topic, self._on_part(topic, msgtype, decoder)), qos,
                                      raw=True)
         if mesh_period > 0:
-            self.create_timer(mesh_period, rc.guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
+            self.create_timer(mesh_period, guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
         self.create_timer(log_period, self._report)
-        stall = rc.watch_stall(self, "mapping", self.faults.stall_s,
+        stall = watch_stall(self, "mapping", self.faults.stall_s,
                                lambda: (self.received, sum(self.acked.values()), self.sync.stats.describe()))
-        rc.report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"],
+        report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"],
                                                    "integrate_s": round(self.integrate_s, 2), "stall": stall.stalled})
 
     def _on_sequence(self, raw: bytes) -> None:
-        self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+        self.sequence = SequenceInfo.from_json(decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
 
     def _on_info(self, topic: str):
         def take(raw: bytes) -> None:
-            self.intrinsics = codec.decode_camera_info(rc.decode(raw, codec.CAMERA_INFO, topic), topic)
+            self.intrinsics = codec.decode_camera_info(decode(raw, codec.CAMERA_INFO, topic), topic)
         return take
 
     def _on_part(self, topic: str, msgtype: str, decoder):
         def take(raw: bytes) -> None:
             self.received += 1
-            msg = rc.decode(raw, msgtype, topic)
+            msg = decode(raw, msgtype, topic)
             if decoder is None:
                 value = codec.decode_pose(msg)
                 if value is None:  # still synced, so the frame is acknowledged as skipped
@@ -143,7 +146,7 @@ class MappingNode(Node):
             self.integrate_s += time.perf_counter() - t0
         status = "integrated" if done else "skipped"
         self.acked[status] += 1
-        self._ack.publish(rc.stamp_header(stamp, status))
+        self._ack.publish(stamp_header(stamp, status))
         if done:
             self._since_snapshot += 1
             if self.snapshot_every and self._since_snapshot >= self.snapshot_every:
@@ -170,7 +173,7 @@ class MappingNode(Node):
             return
         self._mesh_integrated = self.tsdf.frames_integrated
         vertices, labels = mesh_preview(self.tsdf, self.mesh_max_triangles)
-        self._mesh.publish(rc.mesh_marker(vertices, labels, self.get_clock().now().nanoseconds, FRAME_ID_MAP))
+        self._mesh.publish(mesh_marker(vertices, labels, self.get_clock().now().nanoseconds, FRAME_ID_MAP))
 
     def _report(self) -> None:
         s = self.sync.stats
@@ -186,7 +189,7 @@ class MappingNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(MappingNode, args)
+    run(MappingNode, args)
 
 
 if __name__ == "__main__":

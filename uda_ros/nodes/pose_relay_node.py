@@ -16,7 +16,9 @@ from uda_ros.constants import TOPIC_CAMERA_INFO, TOPIC_POSE
 from uda_ros.errors import InputError
 from uda_ros.graph.pose_relay import BODY_TO_OPTICAL_XYZW, Match, PoseRelay, extrinsic
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import decode, encode, ros_type, stream_qos
+from uda_ros.nodes.parameters import declare
+from uda_ros.nodes.runtime import WarnOnce, guarded, run
 
 INPUT_TYPES = {"odometry": "nav_msgs/msg/Odometry", "pose_stamped": codec.POSE_STAMPED}
 STAMP_TYPES = {"camera_info": codec.CAMERA_INFO, "image": codec.IMAGE, "compressed_image": codec.COMPRESSED_IMAGE}
@@ -25,7 +27,7 @@ STAMP_TYPES = {"camera_info": codec.CAMERA_INFO, "image": codec.IMAGE, "compress
 class PoseRelayNode(Node):
     def __init__(self) -> None:
         super().__init__("pose_relay_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         self.input_topic = p("input_topic", "/odom", "body poses of the robot (odometry or SLAM)")
         input_type = p("input_type", "odometry", "odometry (nav_msgs/Odometry) or pose_stamped (geometry_msgs/PoseStamped)")
         self.stamp_topic = p("stamp_topic", TOPIC_CAMERA_INFO, "topic whose stamps the camera poses get")
@@ -37,7 +39,7 @@ class PoseRelayNode(Node):
         tolerance = p("tolerance_s", 0.05, "a body pose farther than this from an image stamp is not used")
         wait = p("wait_s", 1.0, "an image stamp waits this long (in image time) for a body pose after it")
         self.world_frame = p("world_frame", "", "frame_id of the published poses (empty: the body poses' own)")
-        qos = rc.stream_qos(p("qos_depth", 100, "subscription and publisher queue depth"),
+        qos = stream_qos(p("qos_depth", 100, "subscription and publisher queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
         if input_type not in INPUT_TYPES:
@@ -48,17 +50,17 @@ class PoseRelayNode(Node):
         self.input_type = input_type
         self.counts = {"exact": 0, "interpolated": 0, "nearest": 0, "skipped": 0}
         self._frame = self.world_frame
-        self._warn = rc.WarnOnce(self)
-        self._pub = self.create_publisher(rc.ros_type(codec.POSE_STAMPED), output_topic, qos)
-        self.create_subscription(rc.ros_type(INPUT_TYPES[input_type]), self.input_topic,
-                                 rc.guarded(self, self._warn, self.input_topic, self._on_body), qos, raw=True)
+        self._warn = WarnOnce(self)
+        self._pub = self.create_publisher(ros_type(codec.POSE_STAMPED), output_topic, qos)
+        self.create_subscription(ros_type(INPUT_TYPES[input_type]), self.input_topic,
+                                 guarded(self, self._warn, self.input_topic, self._on_body), qos, raw=True)
         msgtype = STAMP_TYPES[stamp_type]
-        self.create_subscription(rc.ros_type(msgtype), self.stamp_topic,
-                                 rc.guarded(self, self._warn, self.stamp_topic, self._on_stamp(msgtype)), qos, raw=True)
+        self.create_subscription(ros_type(msgtype), self.stamp_topic,
+                                 guarded(self, self._warn, self.stamp_topic, self._on_stamp(msgtype)), qos, raw=True)
         self.create_timer(log_period, self._report)
 
     def _on_body(self, raw: bytes) -> None:
-        msg = rc.decode(raw, INPUT_TYPES[self.input_type], self.input_topic)
+        msg = decode(raw, INPUT_TYPES[self.input_type], self.input_topic)
         # Odometry's pose is a PoseWithCovariance, whose .pose reads like PoseStamped's.
         T = codec.decode_pose(msg.pose if self.input_type == "odometry" else msg)
         if T is None:
@@ -68,7 +70,7 @@ class PoseRelayNode(Node):
 
     def _on_stamp(self, msgtype: str):
         def take(raw: bytes) -> None:
-            self._publish(self.relay.add_stamp(codec.stamp_ns(rc.decode(raw, msgtype, self.stamp_topic))))
+            self._publish(self.relay.add_stamp(codec.stamp_ns(decode(raw, msgtype, self.stamp_topic))))
         return take
 
     def _publish(self, matches: list[Match]) -> None:
@@ -78,7 +80,7 @@ class PoseRelayNode(Node):
                 self._warn(self.stamp_topic, f"image at {m.stamp_ns} ns: no camera pose ({m.how}); frame not posed")
                 continue
             self.counts[m.how] += 1
-            self._pub.publish(rc.encode(codec.encode_pose(m.T_world_camera, m.stamp_ns, self._frame)))
+            self._pub.publish(encode(codec.encode_pose(m.T_world_camera, m.stamp_ns, self._frame)))
 
     def _report(self) -> None:
         self.get_logger().info("camera poses: " + ", ".join(f"{k} {v}" for k, v in self.counts.items()))
@@ -89,7 +91,7 @@ class PoseRelayNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(PoseRelayNode, args)
+    run(PoseRelayNode, args)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,9 @@ from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import SequenceInfo
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import HEADER, LabelPublisher, decode, ros_type, stamp_of, state_qos, stream_qos
+from uda_ros.nodes.parameters import color_input, declare, declare_faults
+from uda_ros.nodes.runtime import WarnOnce, forget_dropped_keyframes, guarded, report_progress, run, watch_stall
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.refine.refine import RefineConfig
 
@@ -38,7 +40,7 @@ MAX_WAITING = 64
 class RefineNode(Node):
     def __init__(self) -> None:
         super().__init__("refine_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
         color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic")
         compressed_topic = p("color_compressed_topic", TOPIC_COLOR_COMPRESSED, "compressed colour topic")
@@ -57,12 +59,12 @@ class RefineNode(Node):
         run_dir = Path(p("run_dir", "runs/graph", "run directory (keyframe cache in RUN_DIR/refine)"))
         capacity = p("sync_capacity", 30, "messages buffered per topic while waiting for the rest of a frame")
         self._queue: queue.Queue = queue.Queue(maxsize=p("queue_capacity", 1000, "Y^MC images queued for refinement"))
-        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        self.faults = rc.declare_faults(self)
+        self.faults = declare_faults(self)
         color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
-        self.color_topic, color_type = rc.color_input(transport, color_topic, compressed_topic)
+        self.color_topic, color_type = color_input(transport, color_topic, compressed_topic)
         if segmenter == "sam" and not sam_checkpoint:
             raise InputError("segmenter sam needs sam_checkpoint (no weights are downloaded)")
 
@@ -85,24 +87,24 @@ class RefineNode(Node):
         self.announced = 0  # keyframe announcements heard, for the stall check
         self.dropped = 0
         self.seconds = 0.0
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
 
-        self._pubs = {n: rc.LabelPublisher(self, outputs[n], rc.stream_qos(1000), color=color_labels)
+        self._pubs = {n: LabelPublisher(self, outputs[n], stream_qos(1000), color=color_labels)
                       for n in self.refiners}
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
-            rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, fn), q, raw=True)
-        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.state_qos())
+            ros_type(msgtype), topic, guarded(self, self._warn, topic, fn), q, raw=True)
+        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
         sub(codec.CAMERA_INFO, info_topic, self._on_info(info_topic))
         sub(color_type, self.color_topic, self._on_part(self.color_topic, color_type, codec.decode_color))
         sub(codec.IMAGE, depth_topic, self._on_part(depth_topic, codec.IMAGE, codec.decode_depth))
-        sub(rc.HEADER, TOPIC_KEYFRAME, self._on_part(TOPIC_KEYFRAME, rc.HEADER, None), rc.stream_qos(100))
-        rc.forget_dropped_keyframes(self, self._warn, self.store)
+        sub(HEADER, TOPIC_KEYFRAME, self._on_part(TOPIC_KEYFRAME, HEADER, None), stream_qos(100))
+        forget_dropped_keyframes(self, self._warn, self.store)
         if segmenter == "oracle":
             sub(codec.IMAGE, instance_topic, self._on_part(instance_topic, codec.IMAGE, codec.decode_instance))
-        sub(codec.IMAGE, multiview_topic, self._on_multiview(multiview_topic), rc.stream_qos(1000))
-        stall = rc.watch_stall(self, "refine keyframes", self.faults.stall_s,
+        sub(codec.IMAGE, multiview_topic, self._on_multiview(multiview_topic), stream_qos(1000))
+        stall = watch_stall(self, "refine keyframes", self.faults.stall_s,
                                lambda: (self.announced, self.sync.stats.matched, self.sync.stats.describe()))
-        self._write_progress = rc.report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
+        self._write_progress = report_progress(self, run_dir, lambda: {"refined": self.refined, "dropped": self.dropped,
                                                    "queue": self._queue.qsize(),
                                                    "stall": stall.stalled,
                                                    "refine_s": round(self.seconds, 2), "segmenter": segmenter,
@@ -113,16 +115,16 @@ class RefineNode(Node):
 
     def _on_info(self, topic: str):
         def take(raw: bytes) -> None:
-            self.intrinsics = codec.decode_camera_info(rc.decode(raw, codec.CAMERA_INFO, topic), topic)
+            self.intrinsics = codec.decode_camera_info(decode(raw, codec.CAMERA_INFO, topic), topic)
         return take
 
     def _on_sequence(self, raw: bytes) -> None:
-        self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+        self.sequence = SequenceInfo.from_json(decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
 
     def _on_part(self, topic: str, msgtype: str, decoder):
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, msgtype, topic)
-            stamp = rc.stamp_of(msg)
+            msg = decode(raw, msgtype, topic)
+            stamp = stamp_of(msg)
             if self.sequence.is_test(stamp):
                 return  # never a keyframe: do not let test frames push keyframes out of the buffers
             self.announced += topic == TOPIC_KEYFRAME
@@ -156,7 +158,7 @@ class RefineNode(Node):
 
     def _on_multiview(self, topic: str):
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, codec.IMAGE, topic)
+            msg = decode(raw, codec.IMAGE, topic)
             self._enqueue(codec.stamp_ns(msg), codec.decode_mono8(msg, topic), msg.header.frame_id)
         return take
 
@@ -215,7 +217,7 @@ class RefineNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(RefineNode, args)
+    run(RefineNode, args)
 
 
 if __name__ == "__main__":

@@ -41,13 +41,16 @@ from uda_ros.io import image_codec as codec
 from uda_ros.mapping.config import RenderConfig
 from uda_ros.mapping.label_renderer import LabelRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import (HEADER, TRIGGER, LabelPublisher, decode, encode, latched_qos, ros_type,
+                                    stamp_header, state_qos, stream_qos, string)
+from uda_ros.nodes.parameters import declare, declare_faults
+from uda_ros.nodes.runtime import WarnOnce, call_trigger, guarded, report_progress, run, watch_stall
 
 
 class RenderNode(Node):
     def __init__(self) -> None:
         super().__init__("render_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         pose_topic = p("pose_topic", TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
         info_topic = p("camera_info_topic", TOPIC_CAMERA_INFO, "camera intrinsics (the latest is used)")
         out_topic = p("multiview_topic", TOPIC_MULTIVIEW, "Y^MC mono8 per keyframe, stamped like the keyframe")
@@ -75,11 +78,11 @@ class RenderNode(Node):
         self.snapshot_timeout = p("snapshot_timeout_s", 60.0, "seconds to wait for the mapper's snapshot")
         self.handshake_timeout = p("handshake_timeout_s", 30.0, "seconds to wait for the trainer to collect a round")
         self.round_wait = p("round_wait_s", 3600.0, "seconds a due round waits for the trainer's previous round")
-        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
         color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
-        self.faults = rc.declare_faults(self)
+        self.faults = declare_faults(self)
 
         self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
         self.state_path = run_dir / "render" / "state.json"
@@ -106,30 +109,30 @@ class RenderNode(Node):
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
 
-        self._keyframe_pub = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_KEYFRAME, rc.stream_qos(100))
-        self._drop_pub = self.create_publisher(rc.ros_type(rc.HEADER), TOPIC_KEYFRAME_DROP, rc.stream_qos(100))
-        self._round_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND, rc.latched_qos())
-        self._labels_pub = rc.LabelPublisher(self, out_topic, rc.stream_qos(1000), color=color_labels)
-        self._hit_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, rc.stream_qos(1000))
-        self._confidence_pub = self.create_publisher(rc.ros_type(codec.IMAGE), TOPIC_MULTIVIEW_CONFIDENCE,
-                                                     rc.stream_qos(1000))
-        self._snapshot_client = self.create_client(rc.ros_type(rc.TRIGGER), SERVICE_MAP_SNAPSHOT)
-        self.create_service(rc.ros_type(rc.TRIGGER), SERVICE_ADAPT, self._on_adapt)
-        self.create_subscription(rc.ros_type(codec.STRING), TOPIC_SEQUENCE,
-                                 rc.guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), rc.state_qos(), raw=True)
-        self.create_subscription(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS,
-                                 rc.guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_status), rc.state_qos(),
+        self._keyframe_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME, stream_qos(100))
+        self._drop_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME_DROP, stream_qos(100))
+        self._round_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_ROUND, latched_qos())
+        self._labels_pub = LabelPublisher(self, out_topic, stream_qos(1000), color=color_labels)
+        self._hit_pub = self.create_publisher(ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, stream_qos(1000))
+        self._confidence_pub = self.create_publisher(ros_type(codec.IMAGE), TOPIC_MULTIVIEW_CONFIDENCE,
+                                                     stream_qos(1000))
+        self._snapshot_client = self.create_client(ros_type(TRIGGER), SERVICE_MAP_SNAPSHOT)
+        self.create_service(ros_type(TRIGGER), SERVICE_ADAPT, self._on_adapt)
+        self.create_subscription(ros_type(codec.STRING), TOPIC_SEQUENCE,
+                                 guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), state_qos(), raw=True)
+        self.create_subscription(ros_type(codec.STRING), TOPIC_ROUND_STATUS,
+                                 guarded(self, self._warn, TOPIC_ROUND_STATUS, self._on_status), state_qos(),
                                  raw=True)
-        self.create_subscription(rc.ros_type(codec.CAMERA_INFO), info_topic,
-                                 rc.guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
-        self.create_subscription(rc.ros_type(codec.POSE_STAMPED), pose_topic,
-                                 rc.guarded(self, self._warn, pose_topic, self._on_pose(pose_topic)), qos, raw=True)
-        stall = rc.watch_stall(self, "keyframe selection", self.faults.stall_s,
+        self.create_subscription(ros_type(codec.CAMERA_INFO), info_topic,
+                                 guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
+        self.create_subscription(ros_type(codec.POSE_STAMPED), pose_topic,
+                                 guarded(self, self._warn, pose_topic, self._on_pose(pose_topic)), qos, raw=True)
+        stall = watch_stall(self, "keyframe selection", self.faults.stall_s,
                                lambda: (self._frames_in, self._offers,
                                         f"camera_info and pose: {self._jumps.stats.describe()}"))
-        self._write_progress = rc.report_progress(self, run_dir, lambda: {
+        self._write_progress = report_progress(self, run_dir, lambda: {
             "stall": stall.stalled,
             "keyframes": len(self.scheduler.keyframes), "rendered": self.rendered, "render_s": round(self.render_s, 2),
             "mc_fill": self.render_cfg.fill, "rounds_started": self.scheduler.rounds_started,
@@ -143,11 +146,11 @@ class RenderNode(Node):
     # --- inputs -------------------------------------------------------------------------------------
 
     def _on_sequence(self, raw: bytes) -> None:
-        self.sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+        self.sequence = SequenceInfo.from_json(decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
 
     def _on_status(self, raw: bytes) -> None:
         # Checked here (ValueError: skipped by guarded): a malformed latched status must not reach the round loop.
-        self.trainer_status = parse_round_status(rc.decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
+        self.trainer_status = parse_round_status(decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
         if (self.trainer_status["round"] == self.scheduler.rounds_started - 1
                 and self.trainer_status["state"] in ("training", "done", "failed")):
             with self._lock:
@@ -156,7 +159,7 @@ class RenderNode(Node):
 
     def _on_info(self, topic: str):
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, codec.CAMERA_INFO, topic)
+            msg = decode(raw, codec.CAMERA_INFO, topic)
             self.intrinsics = codec.decode_camera_info(msg, topic)
             stamp = codec.stamp_ns(msg)
             self._watch_clock(topic, stamp)
@@ -165,7 +168,7 @@ class RenderNode(Node):
 
     def _on_pose(self, topic: str):
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, codec.POSE_STAMPED, topic)
+            msg = decode(raw, codec.POSE_STAMPED, topic)
             stamp, pose = codec.stamp_ns(msg), codec.decode_pose(msg)
             if pose is None:
                 raise InputError(f"{topic}: pose at {stamp} ns has NaN/inf values; the frame gets no view of the map")
@@ -193,7 +196,7 @@ class RenderNode(Node):
             dropped = self.scheduler.time_jump(drop=self.faults.reset_map)
             for old in dropped:
                 self.store.drop(old)
-                self._drop_pub.publish(rc.stamp_header(old, "drop"))
+                self._drop_pub.publish(stamp_header(old, "drop"))
             self._save_state()
         kept = f"{len(dropped)} keyframes dropped" if self.faults.reset_map else \
             f"{len(self.scheduler.keyframes)} keyframes kept"
@@ -219,17 +222,17 @@ class RenderNode(Node):
             arrays["pose"] = pose
         self.store.put_many(stamp, arrays)
         if stamp in self.scheduler.keyframes:  # taken again after a time jump (keep_map): announced again only
-            self._keyframe_pub.publish(rc.stamp_header(stamp, "adapt"))
+            self._keyframe_pub.publish(stamp_header(stamp, "adapt"))
             return
         dropped = self.scheduler.add_keyframe(stamp, self.sequence.room_of(stamp))
         for old in dropped:
             self.store.drop(old)
-            self._drop_pub.publish(rc.stamp_header(old, "drop"))
+            self._drop_pub.publish(stamp_header(old, "drop"))
         if dropped and self.scheduler.dropped == len(dropped):
             self.get_logger().info(f"keyframe cap {self.scheduler.cfg.keyframe_cap} reached: dropping the oldest "
                                    "keyframes not in the replay memory from now on")
         self._save_state()
-        self._keyframe_pub.publish(rc.stamp_header(stamp, "adapt"))
+        self._keyframe_pub.publish(stamp_header(stamp, "adapt"))
 
     def _on_adapt(self, request, response):
         with self._lock:
@@ -278,7 +281,7 @@ class RenderNode(Node):
     def _snapshot(self) -> Path:
         """A fresh snapshot from the mapper, else the last one on disk."""
         try:
-            response = rc.call_trigger(self._snapshot_client, min(5.0, self.snapshot_timeout), self.snapshot_timeout)
+            response = call_trigger(self._snapshot_client, min(5.0, self.snapshot_timeout), self.snapshot_timeout)
         except TimeoutError as exc:
             self.get_logger().warning(f"mapper snapshot: {exc}; using {self.snapshot_path}")
         else:
@@ -304,7 +307,7 @@ class RenderNode(Node):
                                   unposed=tuple(s for s in rnd.keyframes if not self.store.has(s, "pose")))
         self._round_started_at = time.monotonic()
         self._coalesced += rnd.coalesced
-        self._round_pub.publish(rc.string(rnd.to_json()))
+        self._round_pub.publish(string(rnd.to_json()))
         folded = f", {rnd.coalesced} due round(s) coalesced into it (the trainer was busy)" if rnd.coalesced else ""
         self.get_logger().info(f"round {rnd.index} ({'final' if final else 'online'}, {rnd.continual}): "
                                f"{len(rnd.keyframes)} keyframes ({len(rnd.replay)} replayed), "
@@ -321,8 +324,8 @@ class RenderNode(Node):
             out = renderer.render(camera, pose)
             self.render_s += time.perf_counter() - t_render
             self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
-            self._hit_pub.publish(rc.encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
-            self._confidence_pub.publish(rc.encode(codec.encode_mono8(out.confidence, stamp, FRAME_ID_CAMERA)))
+            self._hit_pub.publish(encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
+            self._confidence_pub.publish(encode(codec.encode_mono8(out.confidence, stamp, FRAME_ID_CAMERA)))
             self.rendered += 1
         self._write_progress()  # at once: the trainer's report takes the render time from it
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
@@ -349,7 +352,7 @@ class RenderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(RenderNode, args)
+    run(RenderNode, args)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,10 @@ from uda_ros.graph import TOPIC_MODEL_CHUNKS
 from uda_ros.graph.keep_latest import KeepLatest
 from uda_ros.graph.transfer import Assembler, ChunkHeader, file_sha256, save
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import (CHUNK, LabelPublisher, chunk_qos, decode, decode_chunk, ros_type, state_qos,
+                                    stream_qos)
+from uda_ros.nodes.parameters import color_input, declare, set_torch_threads
+from uda_ros.nodes.runtime import WarnOnce, guarded, report_progress, run
 from uda_ros.pipeline.config import AdaptConfig
 
 
@@ -43,7 +46,7 @@ class _Update:
 class SegmentationNode(Node):
     def __init__(self) -> None:
         super().__init__("segmentation_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         model = p("model", "", "source checkpoint to start with (empty: the committed default model)")
         run_dir = Path(p("run_dir", "runs/graph", "run directory (progress in RUN_DIR/status)"))
         device = p("device", AdaptConfig.device, "torch device: cpu or cuda")
@@ -59,22 +62,22 @@ class SegmentationNode(Node):
         transfer_timeout = p("model_transfer_timeout_s", 30.0, "a checkpoint transfer that gets no chunk for this "
                                                                "long is dropped (the current model stays)")
         threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
-        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort (for best-effort camera drivers)"))
         self._log_period = p("log_period_s", 10.0, "seconds between progress lines")
         self._color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
-        topic, msgtype = rc.color_input(transport, color_topic, compressed_topic)
+        topic, msgtype = color_input(transport, color_topic, compressed_topic)
 
         from uda_ros.models.checkpoint import load_source_model
         from uda_ros.models.predictor import Predictor
 
-        rc.set_torch_threads(threads)
+        set_torch_threads(threads)
         self.model_path, net, _ = load_source_model(model, device)
         self.model_sha256 = file_sha256(self.model_path)
         self.predictor = Predictor(net, device=device)
         self.get_logger().info(f"model {self.model_path} on {device}")
 
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
         self._frames: KeepLatest[tuple[str, codec.Msg, np.ndarray | None, float]] = KeepLatest()
         self._updates: KeepLatest[_Update] = KeepLatest()
         self._models_dir = run_dir / "segmentation" / "models"
@@ -84,22 +87,22 @@ class SegmentationNode(Node):
         self.latency_s = 0.0  # summed receive-to-publish time of processed frames
         self.segment_s = 0.0  # summed network time, as `uda-ros adapt` times its segment stage
         self.swaps = 0
-        self._pub = rc.LabelPublisher(self, out_topic, qos, color=self._color_labels)
+        self._pub = LabelPublisher(self, out_topic, qos, color=self._color_labels)
         self._workers = [threading.Thread(target=self._segment_loop, daemon=True),
                          threading.Thread(target=self._swap_loop, daemon=True)]
         for w in self._workers:
             w.start()
-        self.create_subscription(rc.ros_type(msgtype), topic,
-                                 rc.guarded(self, self._warn, topic, self._on_color(topic, msgtype)), qos, raw=True)
+        self.create_subscription(ros_type(msgtype), topic,
+                                 guarded(self, self._warn, topic, self._on_color(topic, msgtype)), qos, raw=True)
         self._update_topic = update_topic
-        self.create_subscription(rc.ros_type(codec.STRING), update_topic,
-                                 rc.guarded(self, self._warn, update_topic, self._on_update), rc.state_qos(), raw=True)
-        self.create_subscription(rc.ros_type(rc.CHUNK), self._chunks_topic,
-                                 rc.guarded(self, self._warn, self._chunks_topic, self._on_chunk), rc.chunk_qos(),
+        self.create_subscription(ros_type(codec.STRING), update_topic,
+                                 guarded(self, self._warn, update_topic, self._on_update), state_qos(), raw=True)
+        self.create_subscription(ros_type(CHUNK), self._chunks_topic,
+                                 guarded(self, self._warn, self._chunks_topic, self._on_chunk), chunk_qos(),
                                  raw=True)
-        self.create_timer(1.0, rc.guarded(self, self._warn, self._chunks_topic, self._expire))
+        self.create_timer(1.0, guarded(self, self._warn, self._chunks_topic, self._expire))
         self.create_timer(self._log_period, self._report)
-        rc.report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps,
+        report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps,
                                                    "received": self._frames.received, "dropped": self._frames.dropped,
                                                    "segment_s": round(self.segment_s, 2),
                                                    "model_sha256": self.model_sha256})
@@ -108,7 +111,7 @@ class SegmentationNode(Node):
         def take(raw: bytes) -> None:
             # Checked here, not in the worker: a malformed frame must not displace a good one from KeepLatest. A raw
             # image decodes to a view of the message (cheap); a compressed one's pixels are decoded in the worker.
-            msg = rc.decode(raw, msgtype, topic)
+            msg = decode(raw, msgtype, topic)
             if msgtype == codec.IMAGE:
                 rgb = codec.decode_color(msg, topic)
             elif codec.compressed_kind(msg.format) is None:
@@ -120,7 +123,7 @@ class SegmentationNode(Node):
 
     def _on_update(self, raw: bytes) -> None:
         topic = self._update_topic
-        path = rc.decode(raw, codec.STRING, topic).data
+        path = decode(raw, codec.STRING, topic).data
         try:
             if not path or Path(path) == self.model_path:
                 return
@@ -138,7 +141,7 @@ class SegmentationNode(Node):
         return self._models_dir / f"{header.sha256[:16]}.pt"
 
     def _on_chunk(self, raw: bytes) -> None:
-        header, data = rc.decode_chunk(raw, self._chunks_topic)
+        header, data = decode_chunk(raw, self._chunks_topic)
         if header.sha256 == self.model_sha256:
             return
         if header.sha256 not in self._offered:
@@ -225,7 +228,7 @@ class SegmentationNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(SegmentationNode, args)
+    run(SegmentationNode, args)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,10 @@ from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, round_sets, train_round
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes import ros_convert as rc
+from uda_ros.nodes.messages import (HEADER, FilePublisher, decode, json_object, latched_qos, ros_type, stamp_of,
+                                    state_qos, stream_qos, string)
+from uda_ros.nodes.parameters import color_input, declare, declare_faults, declare_fields, set_torch_threads
+from uda_ros.nodes.runtime import WarnOnce, forget_dropped_keyframes, guarded, report_progress, run, watch_stall
 from uda_ros.pipeline.config import AdaptConfig
 
 
@@ -65,10 +68,10 @@ PARAMETERS = {
 class TrainerNode(Node):
     def __init__(self) -> None:
         super().__init__("trainer_node")
-        p = lambda name, default, text: rc.declare(self, name, default, text)  # noqa: E731
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
         self.run_dir = Path(p("run_dir", "runs/graph", "run directory: report.json, report.md; state in RUN_DIR/trainer"))
         model = p("model", "", "source checkpoint every strategy is fine-tuned from (empty: the committed default)")
-        self.cfg = AdaptConfig(**rc.declare_fields(self, AdaptConfig, PARAMETERS))
+        self.cfg = AdaptConfig(**declare_fields(self, AdaptConfig, PARAMETERS))
         round_sets(self.cfg)  # a strategy the graph cannot train fails here, before the model loads
         transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
         color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic")
@@ -98,17 +101,17 @@ class TrainerNode(Node):
                                            "every_round (later Y* come from adapted models: a self-training loop) "
                                            "or never")
         threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
-        qos = rc.stream_qos(p("qos_depth", 10, "subscription queue depth"),
+        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
                             p("qos_reliability", "reliable", "reliable or best_effort"))
         log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        self.faults = rc.declare_faults(self)
-        self.color_topic, color_type = rc.color_input(transport, color_topic, compressed_topic)
+        self.faults = declare_faults(self)
+        self.color_topic, color_type = color_input(transport, color_topic, compressed_topic)
 
         from uda_ros.graph.transfer import file_sha256
         from uda_ros.models.checkpoint import load_source_model
 
         publishes(self.deploy, final=True)  # a bad value fails here, before anything loads
-        rc.set_torch_threads(threads)
+        set_torch_threads(threads)
         self.model_path, self.source_model, meta = load_source_model(model, self.cfg.device)
         # The model the segmentation node runs until a round's is published; hashed once, not every round.
         self._source_sha256 = None if self.deploy == "every_round" else file_sha256(self.model_path)
@@ -131,33 +134,33 @@ class TrainerNode(Node):
         self._last_label = self._round_started = 0.0
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._warn = rc.WarnOnce(self)
+        self._warn = WarnOnce(self)
         self._nodes: dict[str, dict] = {}  # the other nodes' latest /uda/status
         self._deployed: str | None = None  # SHA-256 of the model the segmentation node is to run (None: no round yet)
         self._arrived = 0  # keyframe announcements and test colour heard, for the stall check
-        self._stall = rc.watch_stall(self, "trainer frames", self.faults.stall_s, self._stall_counts)
+        self._stall = watch_stall(self, "trainer frames", self.faults.stall_s, self._stall_counts)
 
-        self._status_pub = self.create_publisher(rc.ros_type(codec.STRING), TOPIC_ROUND_STATUS, rc.latched_qos())
-        self._update_pub = self.create_publisher(rc.ros_type(codec.STRING), update_topic, rc.latched_qos())
+        self._status_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_ROUND_STATUS, latched_qos())
+        self._update_pub = self.create_publisher(ros_type(codec.STRING), update_topic, latched_qos())
         if chunk_kb <= 0:
             raise InputError(f"model_chunk_kb must be positive, got {chunk_kb}")
-        self._chunk_pub = rc.FilePublisher(self, chunks_topic, chunk_kb * 1024)
-        self._write_progress = rc.report_progress(self, self.run_dir, self._progress_fields)
+        self._chunk_pub = FilePublisher(self, chunks_topic, chunk_kb * 1024)
+        self._write_progress = report_progress(self, self.run_dir, self._progress_fields)
         self._republish_last_model()
         self._resume_round()
         sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
-            rc.ros_type(msgtype), topic, rc.guarded(self, self._warn, topic, fn), q, raw=True)
-        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, rc.state_qos())
-        sub(codec.STRING, TOPIC_ROUND, self._on_round, rc.state_qos())
-        sub(codec.STRING, TOPIC_NODE_STATUS, self._on_node_status, rc.latched_qos(100))
+            ros_type(msgtype), topic, guarded(self, self._warn, topic, fn), q, raw=True)
+        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
+        sub(codec.STRING, TOPIC_ROUND, self._on_round, state_qos())
+        sub(codec.STRING, TOPIC_NODE_STATUS, self._on_node_status, latched_qos(100))
         sub(color_type, self.color_topic, self._on_frame_part(self.color_topic, color_type, codec.decode_color))
         sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))
         sub(codec.IMAGE, self.gt_topic, self._on_frame_part(self.gt_topic, codec.IMAGE, codec.decode_mono8))
-        sub(rc.HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, rc.HEADER, None), rc.stream_qos(100))
+        sub(HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, HEADER, None), stream_qos(100))
         for name, topic in {**label_topics, MC_HIT: TOPIC_MULTIVIEW_HIT,
                             MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE}.items():
-            sub(codec.IMAGE, topic, self._on_label(name, topic), rc.stream_qos(1000))
-        rc.forget_dropped_keyframes(self, self._warn, self.frames)
+            sub(codec.IMAGE, topic, self._on_label(name, topic), stream_qos(1000))
+        forget_dropped_keyframes(self, self._warn, self.frames)
         self._worker = threading.Thread(target=self._round_loop, daemon=True)
         self._worker.start()
         self.create_timer(log_period, self._report)
@@ -191,7 +194,7 @@ class TrainerNode(Node):
         self.test_sync = ExactStampSync([self.color_topic, self.gt_topic], capacity=self.capacity)
 
     def _on_sequence(self, raw: bytes) -> None:
-        sequence = SequenceInfo.from_json(rc.decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
+        sequence = SequenceInfo.from_json(decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
         if sequence != self.sequence:
             self.sequence = sequence
             self._make_syncs()
@@ -199,7 +202,7 @@ class TrainerNode(Node):
                                    f"ground truth {'yes' if sequence.has_semantic_gt else 'no'}")
 
     def _on_node_status(self, raw: bytes) -> None:
-        status = rc.json_object(raw, TOPIC_NODE_STATUS, {"node": str}, required=("node",))
+        status = json_object(raw, TOPIC_NODE_STATUS, {"node": str}, required=("node",))
         with self._lock:
             self._nodes[status.pop("node")] = status
 
@@ -207,8 +210,8 @@ class TrainerNode(Node):
         names = {self.color_topic: "rgb", self.pred_topic: "pt", self.gt_topic: "gt"}
 
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, msgtype, topic)
-            stamp, value = rc.stamp_of(msg), None if decoder is None else decoder(msg, topic)
+            msg = decode(raw, msgtype, topic)
+            stamp, value = stamp_of(msg), None if decoder is None else decoder(msg, topic)
             test = self.sequence.is_test(stamp)
             # Test colour counts only where ground truth comes to complete it.
             self._arrived += topic == TOPIC_KEYFRAME or (test and topic == self.color_topic
@@ -239,7 +242,7 @@ class TrainerNode(Node):
 
     def _on_label(self, name: str, topic: str):
         def take(raw: bytes) -> None:
-            msg = rc.decode(raw, codec.IMAGE, topic)
+            msg = decode(raw, codec.IMAGE, topic)
             stamp = codec.stamp_ns(msg)
             with self._lock:
                 rnd = self.round
@@ -256,7 +259,7 @@ class TrainerNode(Node):
 
     def _status(self, rnd: Round, state: str, **extra) -> None:
         self._state, self._state_round, self._state_final = state, rnd.index, rnd.final
-        self._status_pub.publish(rc.string(json.dumps({"round": rnd.index, "state": state, **extra})))
+        self._status_pub.publish(string(json.dumps({"round": rnd.index, "state": state, **extra})))
         self._write_progress()
 
     def _deploy(self, checkpoint: Path, publish: bool) -> str:
@@ -268,7 +271,7 @@ class TrainerNode(Node):
             return self._deployed
         t0 = time.perf_counter()
         header = self._chunk_pub.publish(checkpoint)
-        self._update_pub.publish(rc.string(str(checkpoint)))
+        self._update_pub.publish(string(str(checkpoint)))
         self.get_logger().info(f"published {header.describe()} in {header.chunks} chunks "
                                f"({time.perf_counter() - t0:.2f} s)")
         self._deployed = header.sha256
@@ -294,7 +297,7 @@ class TrainerNode(Node):
             self._status(rnd, "collecting")
 
     def _on_round(self, raw: bytes) -> None:
-        rnd = Round.from_json(rc.decode(raw, codec.STRING, TOPIC_ROUND).data)
+        rnd = Round.from_json(decode(raw, codec.STRING, TOPIC_ROUND).data)
         if (state := self.record.state(rnd.index)) is not None:
             self._status(rnd, state)
             return
@@ -399,7 +402,7 @@ class TrainerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rc.run(TrainerNode, args)
+    run(TrainerNode, args)
 
 
 if __name__ == "__main__":

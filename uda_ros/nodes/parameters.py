@@ -1,0 +1,71 @@
+"""Node parameters: declared with their descriptions from the configs' dataclasses, one home per default."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import ParameterDescriptor
+
+from uda_ros.errors import InputError
+from uda_ros.graph import faults
+from uda_ros.io import image_codec as codec
+
+
+def declare(node: Node, name: str, default: Any, description: str) -> Any:
+    """Declare a parameter with its description; returns its value (from the command line or a YAML file)."""
+    descriptor = ParameterDescriptor(description=description)
+    if isinstance(default, list) and not default:
+        # An empty list has no element type to infer; all list parameters here are string lists.
+        descriptor.type = Parameter.Type.STRING_ARRAY.value
+        return list(node.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor).value or [])
+    value = node.declare_parameter(name, default, descriptor).value
+    # An empty list given on the command line or in YAML (`[]`) arrives untyped, as no value.
+    return list(value or []) if isinstance(default, list) else value
+
+
+def declare_fields(node: Node, config_cls: type, descriptions: Mapping[str, str]) -> dict[str, Any]:
+    """One parameter per field of the dataclass config_cls named in descriptions, its default the field's
+    (so config/uda_ros.yaml, the CLI and the node share one home per default); returns {field: value}
+    typed for config_cls: lists as tuples, a path field ("" = none) as a Path or None."""
+    defaults = config_cls()
+    values: dict[str, Any] = {}
+    for name, text in descriptions.items():
+        default = getattr(defaults, name)
+        if default is None or isinstance(default, Path):
+            value = declare(node, name, "" if default is None else str(default), text)
+            values[name] = Path(value) if value else None
+        elif isinstance(default, tuple):
+            values[name] = tuple(declare(node, name, list(default), text))
+        else:
+            values[name] = declare(node, name, default, text)
+    return values
+
+
+def declare_faults(node: Node, names: tuple[str, ...] = tuple(faults.PARAMETERS)) -> faults.FaultConfig:
+    """The FaultConfig fields `names` as parameters (on_time_jump: the player, mapping, render, refine and trainer
+    nodes; stall_s: those that watch for stalls); the others keep their defaults."""
+    try:
+        return faults.FaultConfig(**declare_fields(node, faults.FaultConfig,
+                                                   {n: faults.PARAMETERS[n] for n in names}))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def color_input(transport: str, raw_topic: str, compressed_topic: str) -> tuple[str, str]:
+    """(topic, message type) of the colour a node subscribes to, from its color_transport parameter: raw
+    (sensor_msgs/Image on raw_topic) or compressed (sensor_msgs/CompressedImage on compressed_topic)."""
+    if transport not in ("raw", "compressed"):
+        raise InputError(f"color_transport must be raw or compressed, got {transport!r}")
+    return (raw_topic, codec.IMAGE) if transport == "raw" else (compressed_topic, codec.COMPRESSED_IMAGE)
+
+
+def set_torch_threads(threads: int) -> None:
+    """torch's intra-op threads from a node's torch_threads parameter; 0 keeps torch's default."""
+    if threads > 0:
+        import torch
+
+        torch.set_num_threads(threads)

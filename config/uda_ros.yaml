@@ -171,21 +171,36 @@ bag_recorder_node:
     qos_depth: 1000
     compression: none              # or zstd: MCAP chunk compression (run_graph.sh --record-compression zstd)
 
-pose_relay_node:                   # run_graph.sh --pose-relay, or on a robot: body poses -> /camera/pose (docs/ROBOT.md)
+pose_relay_node:
+# run_graph.sh --pose-relay, or on a robot: body poses -> /camera/pose (docs/ROBOT.md).
   ros__parameters:
-    input_topic: /odom
-    input_type: odometry           # or pose_stamped
-    stamp_topic: /camera/color/camera_info
-    stamp_type: camera_info        # or image, compressed_image
-    output_topic: /camera/pose
-    extrinsic_translation: [0.0, 0.0, 0.0]           # camera optical frame origin in the body frame (m)
-    extrinsic_rotation: [-0.5, 0.5, -0.5, 0.5]       # body -> optical, quaternion x, y, z, w (REP-103)
-    tolerance_s: 0.05
-    wait_s: 1.0
-    world_frame: ""                # "" = the body poses' frame_id
+    # subscription and publisher queue depth
     qos_depth: 100
+    # reliable or best_effort (for camera drivers that publish best effort)
     qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
+    # body poses of the robot (odometry or SLAM)
+    input_topic: /odom
+    # odometry (nav_msgs/Odometry) or pose_stamped (geometry_msgs/PoseStamped)
+    input_type: odometry
+    # topic whose stamps the camera poses get
+    stamp_topic: /camera/color/camera_info
+    # camera_info, image or compressed_image
+    stamp_type: camera_info
+    # geometry_msgs/PoseStamped T_world_camera (optical frame)
+    output_topic: /camera/pose
+    # camera optical frame origin in the body frame (m)
+    extrinsic_translation: [0.0, 0.0, 0.0]
+    # body -> camera optical frame rotation, quaternion x, y, z, w (default: the REP-103 body -> optical rotation, no
+    # offset)
+    extrinsic_rotation: [-0.5, 0.5, -0.5, 0.5]
+    # a body pose farther than this from an image stamp is not used
+    tolerance_s: 0.05
+    # an image stamp waits this long (in image time) for a body pose after it
+    wait_s: 1.0
+    # frame_id of the published poses (empty: the body poses' own)
+    world_frame: ''
 
 foxglove_bridge_node:              # run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json
   ros__parameters:

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -13,6 +14,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from uda_ros.errors import InputError
 from uda_ros.graph import faults
 from uda_ros.io import image_codec as codec
+
+P = TypeVar("P")
 
 
 def declare(node: Node, name: str, default: Any, description: str) -> Any:
@@ -27,22 +30,33 @@ def declare(node: Node, name: str, default: Any, description: str) -> Any:
     return list(value or []) if isinstance(default, list) else value
 
 
+def declare_field(node: Node, name: str, default: Any, description: str) -> Any:
+    """A dataclass field as a parameter: its value typed like the default (a tuple for a list, a Path or None for a
+    path field, given as a string with "" for none)."""
+    if default is None or isinstance(default, Path):
+        value = declare(node, name, "" if default is None else str(default), description)
+        return Path(value) if value else None
+    if isinstance(default, tuple):
+        return tuple(declare(node, name, list(default), description))
+    return declare(node, name, default, description)
+
+
+def declare_params(node: Node, params_cls: type[P]) -> P:
+    """Every field of a node's parameter dataclass (uda_ros.graph.params) as a parameter with its description;
+    the dataclass made from the values given (command line, YAML) checks them: InputError naming the bad one."""
+    values = {f.name: declare_field(node, f.name, f.default, f.metadata["description"])
+              for f in dataclasses.fields(params_cls)}
+    try:
+        return params_cls(**values)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
 def declare_fields(node: Node, config_cls: type, descriptions: Mapping[str, str]) -> dict[str, Any]:
     """One parameter per field of the dataclass config_cls named in descriptions, its default the field's
-    (so config/uda_ros.yaml, the CLI and the node share one home per default); returns {field: value}
-    typed for config_cls: lists as tuples, a path field ("" = none) as a Path or None."""
+    (so config/uda_ros.yaml, the CLI and the node share one home per default); returns {field: value}."""
     defaults = config_cls()
-    values: dict[str, Any] = {}
-    for name, text in descriptions.items():
-        default = getattr(defaults, name)
-        if default is None or isinstance(default, Path):
-            value = declare(node, name, "" if default is None else str(default), text)
-            values[name] = Path(value) if value else None
-        elif isinstance(default, tuple):
-            values[name] = tuple(declare(node, name, list(default), text))
-        else:
-            values[name] = declare(node, name, default, text)
-    return values
+    return {name: declare_field(node, name, getattr(defaults, name), text) for name, text in descriptions.items()}
 
 
 def declare_faults(node: Node, names: tuple[str, ...] = tuple(faults.PARAMETERS)) -> faults.FaultConfig:

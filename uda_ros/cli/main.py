@@ -16,7 +16,7 @@ import threading
 
 from uda_ros.errors import InputError
 
-SUBCOMMANDS = ("sim", "scannet2bag", "pretrain", "adapt", "graph", "table", "tables", "info")
+SUBCOMMANDS = ("sim", "scannet2bag", "pretrain", "adapt", "graph", "table", "tables", "info", "export-onnx")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,6 +9,7 @@ later run recognises it:
 | sequences   | `sim --sequences N` (N > 1)                 | a directory holding `.uda_ros_sequences`, or holding only seq<k> bags |
 | run         | `adapt`, scripts/run_graph.sh               | a directory holding `report.json` or `.uda_ros_run` (written first, so a run that failed midway is recognised too) |
 | checkpoint  | `pretrain` (save_checkpoint, save_reference_checkpoint) | a file that torch.load(weights_only=True) reads as a dict with a "state_dict" and this project's "format", or in the reference layout with this project's meta under "uda_ros" |
+| ONNX export | `export-onnx`, the trainer node (models/onnx_export.py) | a file that onnx reads as a model whose metadata "written_by" is ONNX_MARK |
 | table       | `table`                                     | a directory holding `table.md` (written before the plots), or only table files and run directories |
 
 An absent path may always be written, and so may an empty directory where the output is a directory.
@@ -37,6 +38,7 @@ RUN_MARKER = ".uda_ros_run"
 SIM_PROVENANCE = "sim.json"  # uda_ros.sim.generate.PROVENANCE_FILE (not imported: that module imports numpy)
 SCANNET_PROVENANCE = "scannet2bag.json"  # uda_ros.io.scannet_convert.PROVENANCE_FILE
 REPORT = "report.json"
+ONNX_MARK = "uda_ros"  # an ONNX export's metadata "written_by" (models/onnx_export.py)
 TABLE = "table.md"
 _SEQ = re.compile(r"seq\d+")
 
@@ -97,6 +99,19 @@ def is_checkpoint(path: Path) -> bool:
     return written_here(obj)
 
 
+def is_onnx_export(path: Path) -> bool:
+    path = Path(path)
+    if not path.is_file():
+        return False
+    import onnx  # here, as torch above
+
+    try:
+        model = onnx.load(path, load_external_data=False)
+    except Exception:  # noqa: BLE001 - whatever it is, it is not an export of this project
+        return False
+    return any(p.key == "written_by" and p.value == ONNX_MARK for p in model.metadata_props)
+
+
 #: What `uda-ros table` writes into its directory (uda_ros.eval.table.TABLE_FILES).
 TABLE_FILES = (TABLE, "pseudo_labels.png", "adapted.png", "scenes_pseudo_labels.png", "scenes_adapted.png")
 
@@ -130,6 +145,7 @@ SEQUENCES = Kind("a directory of sim sequences", True, f"it has no {SEQUENCES_MA
                  is_sequences)
 RUN = Kind("a run directory", True, f"it has no {REPORT} or {RUN_MARKER}", is_run)
 CHECKPOINT = Kind("a checkpoint", False, "it is not a checkpoint that `uda-ros pretrain` writes", is_checkpoint)
+ONNX_EXPORT = Kind("an ONNX export", False, "it is not an ONNX file that `uda-ros export-onnx` writes", is_onnx_export)
 TABLE_DIR = Kind("a table directory", True, f"it has no {TABLE} and holds more than run directories", is_table)
 
 

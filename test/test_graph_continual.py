@@ -68,6 +68,7 @@ def test_three_continual_rounds_over_a_two_room_building(tmp_path, building, bri
     # deploy final (the default): the map takes the source model's Y* all along; the final round's model goes out.
     updates = [m.data for m in recorded(rec)["/uda/model/update"]]
     assert [u.split("/")[-2] for u in updates] == ["round_002"], updates
+    assert (run / "trainer" / "round_002" / "mc.onnx").is_file()  # beside the deployed checkpoint (CONTRACT section 4)
     assert trainer_log.count("kept here (deploy final)") == 2 and report["config"]["deploy"] == "final"
     assert "round 2 done" in out
     assert (run / "logs" / "bag_player_node.log").read_text().count("pausing for round") >= 2

@@ -3,8 +3,9 @@ round's keyframes from the stores, and running it with the same round runner as 
 
 On disk, under the trainer's state directory (so that a restart loses nothing already received):
   round_NNN/round.json   the announcement; labels/ the round's Y^MC, Y^IR, hit masks and confidence;
-  round_NNN/<strategy>.pt  its checkpoints (.train.pt while one trains): once a round is done, the
-      checkpoints of the rounds before the one before it are deleted (a continual round starts from
+  round_NNN/<strategy>.pt  its checkpoints (.train.pt while one trains), and <strategy>.onnx beside the
+      deployed strategy's (models/onnx_export.py): once a round is done, the checkpoints of the rounds
+      before the one before it are deleted, their ONNX exports with them (a continual round starts from
       the newest), so the disk a long walk takes stays bounded;
   round_NNN/done.json or failed.json  when it is over; done.json holds the round's entry of
       report.json "rounds" (mIoU on the rooms seen, not yet entered, and the source domain).
@@ -27,6 +28,7 @@ from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
 from uda_ros.mapping.config import MapConfig
+from uda_ros.models.onnx_export import export_beside, onnx_path
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.pipeline.round import RoundData, RoundOutcome, run_round
 
@@ -89,14 +91,24 @@ class RoundRecord:
         return [d["entry"] for d in done if d.get("entry")]
 
     def prune_checkpoints(self, before: int) -> int:
-        """Deletes the checkpoints of rounds before `before` (their reports stay); returns how many."""
+        """Deletes the checkpoints of rounds before `before` and their ONNX exports (their reports stay); returns
+        how many checkpoints."""
         old = [p for p in self.state_dir.glob("round_*/*.pt") if _index(p.parent) < before]
         for path in old:
             path.unlink(missing_ok=True)
+            onnx_path(path).unlink(missing_ok=True)
         return len(old)
 
     def mark_failed(self, index: int, error: str) -> None:
         write_json(self.dir(index) / "failed.json", {"round": index, "error": error})
+
+
+def deployed_checkpoint(checkpoints: Mapping[str, Path], strategy: str, warn: Callable[[str], None]) -> Path:
+    """The round's checkpoint of the deployed `strategy`, with its ONNX export beside it (docs/CONTRACT.md section
+    4), whether deploy publishes it or keeps it; an export that fails is one `warn` line, the round goes on."""
+    deployed = Path(checkpoints[strategy]).resolve()
+    export_beside(deployed, warn)
+    return deployed
 
 
 def _index(round_dir: Path) -> int:

@@ -37,6 +37,7 @@ from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
 from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, round_sets, train_round
+from uda_ros.graph.trainer_round import deployed_checkpoint
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes import ros_convert as rc
@@ -356,7 +357,7 @@ class TrainerNode(Node):
                 write_json(self.run_dir / "failed.json", {"round": rnd.index, "error": str(exc)})
             return
         outcome = result.outcome
-        deployed = outcome.checkpoints[self.cfg.strategy].resolve()
+        deployed = deployed_checkpoint(outcome.checkpoints, self.cfg.strategy, self.get_logger().warning)
         self.record.mark_done(rnd.index, deployed, outcome.checkpoints, result.report_path, result.entry)
         # The round before stays (a segmentation node may still be loading it); older ones go: disk stays bounded.
         if pruned := self.record.prune_checkpoints(before=rnd.index - 1):

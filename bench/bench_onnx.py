@@ -46,7 +46,7 @@ def main() -> None:
         export_s = time.perf_counter() - t0
         options = ort.SessionOptions()
         options.intra_op_num_threads, options.inter_op_num_threads = args.threads, 1
-        session = ort.InferenceSession(str(onnx_file), options, providers=["CPUExecutionProvider"])
+        runtime = ort.InferenceSession(str(onnx_file), options, providers=["CPUExecutionProvider"])
     net = model.to(memory_format=torch.channels_last)
     rng = np.random.default_rng(0)
     times: dict[str, list[float]] = {"torch": [], "onnxruntime": []}
@@ -58,7 +58,7 @@ def main() -> None:
         with torch.inference_mode():
             want = net(x.contiguous(memory_format=torch.channels_last)).numpy()
         t1 = time.perf_counter()
-        [got] = session.run([OUTPUT_NAME], {INPUT_NAME: x.numpy()})
+        [got] = runtime.run([OUTPUT_NAME], {INPUT_NAME: x.numpy()})
         t2 = time.perf_counter()
         if i >= 3:
             times["torch"].append(t1 - t0)

@@ -38,7 +38,7 @@ def exported(checkpoint) -> Path:
     return onnx_path(checkpoint)
 
 
-def _session(path: Path):
+def _runtime(path: Path):
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -51,8 +51,8 @@ def test_the_export_lies_beside_the_checkpoint_with_its_names_size_and_metadata(
 
     assert exported == checkpoint.with_name("x.onnx") and exported.is_file()
     assert sorted(p.name for p in checkpoint.parent.iterdir()) == ["x.onnx", "x.pt"]  # no partial file left
-    session = _session(exported)
-    [inp], [out] = session.get_inputs(), session.get_outputs()
+    runtime = _runtime(exported)
+    [inp], [out] = runtime.get_inputs(), runtime.get_outputs()
     assert (inp.name, inp.shape, inp.type) == (INPUT_NAME, [1, 3, HEIGHT, WIDTH], "tensor(float)")
     assert (out.name, out.shape) == (OUTPUT_NAME, [1, 41, HEIGHT, WIDTH])
     model = onnx.load(exported)
@@ -69,7 +69,7 @@ def test_onnx_runtime_gives_torchs_logits_and_labels(checkpoint, exported):
     x = normalize_images(torch.from_numpy(rgb), model.input_norm)
     with torch.no_grad():
         want = model(x).numpy()
-    [got] = _session(exported).run([OUTPUT_NAME], {INPUT_NAME: x.numpy()})
+    [got] = _runtime(exported).run([OUTPUT_NAME], {INPUT_NAME: x.numpy()})
     scale = max(1.0, float(np.abs(want).max()))
     assert np.abs(got - want).max() <= 1e-4 * scale, (np.abs(got - want).max(), scale)
     assert (got.argmax(1) == want.argmax(1)).mean() > 0.999

@@ -17,8 +17,9 @@ import time
 
 from uda_ros.models.checkpoint import default_checkpoint_path, load_checkpoint
 from uda_ros.constants import STRATEGIES
-from uda_ros.pipeline.parallel_finetune import auto_workers, finetune_strategies, images_trained
+from uda_ros.pipeline.parallel_finetune import Hooks, auto_workers, finetune_strategies, images_trained
 from uda_ros.pipeline.config import AdaptConfig
+from uda_ros.pipeline.stages import FinetuneData
 from uda_ros.sim.config import SimConfig
 from uda_ros.sim.generate import iter_frames
 
@@ -48,7 +49,8 @@ def main() -> None:
     results = {}
     for label, n in (("one after the other, 1 process", 1), (f"side by side, {workers} processes", workers)):
         t0 = time.perf_counter()
-        finetune_strategies(model, images, sets, strategies, cfg, workers=n, log=lambda s: None)
+        finetune_strategies(model, FinetuneData(images, sets), strategies, cfg, workers=n,
+                            hooks=Hooks(log=lambda s: None))
         seconds = time.perf_counter() - t0
         results[label] = n_images / seconds
         print(f"  {label}: {seconds:6.1f} s, {n_images / seconds:5.1f} images/s "

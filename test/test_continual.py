@@ -220,7 +220,8 @@ def test_finetuning_starts_each_strategy_from_its_own_model():
 
     from uda_ros.models.registry import DEFAULT_MODEL, build_model
     from uda_ros.pipeline.config import AdaptConfig
-    from uda_ros.pipeline.parallel_finetune import finetune_strategies
+    from uda_ros.pipeline.parallel_finetune import Hooks, finetune_strategies
+    from uda_ros.pipeline.stages import FinetuneData
 
     torch.manual_seed(0)
     source = build_model(DEFAULT_MODEL, pretrained_backbone=False)
@@ -230,8 +231,8 @@ def test_finetuning_starts_each_strategy_from_its_own_model():
     images = [rng.integers(0, 255, (60, 80, 3), dtype=np.uint8) for _ in range(4)]
     labels = {"mc": [rng.integers(1, 41, (60, 80), dtype=np.uint8) for _ in range(4)]}
     cfg = AdaptConfig(epochs=1, lr=1e-12, strategies=("pt", "mc"), strategy="mc")
-    out = finetune_strategies(source, images, labels, ["mc"], cfg, workers=1, progress=False, log=lambda _: None,
-                              start_models={"mc": carried})
+    out = finetune_strategies(source, FinetuneData(images, labels), ["mc"], cfg, workers=1,
+                              hooks=Hooks(log=lambda _: None, progress=False), start_models={"mc": carried})
     got, want, other = (m.state_dict() for m in (out["mc"], carried, source))
     key = next(k for k, v in want.items() if v.dtype.is_floating_point and v.numel() > 100)
     assert torch.allclose(got[key], want[key], atol=1e-6) and not torch.allclose(got[key], other[key], atol=1e-3)

@@ -33,7 +33,7 @@ from uda_ros.models.checkpoint import (
 from uda_ros.models.predictor import Predictor
 from uda_ros.models.registry import build_model, class_logits, ignore_index, normalize_images, training_targets
 from uda_ros.pipeline.config import AdaptConfig
-from uda_ros.pipeline.stages import finetune
+from uda_ros.pipeline.stages import FinetuneData, finetune
 from uda_ros.sim.config import SimConfig
 from uda_ros.sim.generate import write_sim_bag
 from uda_ros.train.trainer import loss_function
@@ -139,7 +139,7 @@ def test_reference_checkpoint_loads_predicts_finetunes_and_round_trips(reference
     label = np.full((48, 64), 3, np.uint8)
     label[:10] = 0
     cfg = AdaptConfig(epochs=1, lr=1e-3, batch_size=2, loss="ce")
-    tuned = finetune(model, [rgb, rgb[::-1].copy()], {"mc": [label, label]}, "mc", cfg, progress=False,
+    tuned = finetune(model, FinetuneData([rgb, rgb[::-1].copy()], {"mc": [label, label]}), "mc", cfg, progress=False,
                      log=lambda _: None)
     bias = tuned.state_dict()["classifier.4.bias"]
     assert bias[2] > original["classifier.4.bias"][2] + 5e-4

@@ -16,12 +16,12 @@ from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.models.checkpoint import load_checkpoint
 from uda_ros.models.registry import DEFAULT_MODEL, INPUT_MEAN, INPUT_STD, build_model
-from uda_ros.pipeline.parallel_finetune import auto_workers, finetune_strategies
+from uda_ros.pipeline.parallel_finetune import Hooks, auto_workers, finetune_strategies
 from uda_ros.pipeline.config import AdaptConfig, epochs_for
-from uda_ros.pipeline.stages import strategy_dataset
+from uda_ros.pipeline.stages import FinetuneData, strategy_dataset
 from uda_ros.train import pretrain as pretrain_module
 from uda_ros.train.datasets import LabeledImages, labeled_arrays
-from uda_ros.train.trainer import TrainConfig, train
+from uda_ros.train.trainer import TrainCheckpoint, TrainConfig, train
 from uda_ros.train.transforms import (
     ColorJitter,
     RandomCrop,
@@ -159,13 +159,14 @@ def test_resume_continues_from_the_saved_epoch_exactly(tmp_path):
     quiet = {"progress": False, "log": lambda s: None}
 
     whole = _fresh_model()
-    full = train(whole, ds, cfg, checkpoint_path=tmp_path / "full.pt", **quiet)
+    full = train(whole, ds, cfg, checkpoint=TrainCheckpoint(tmp_path / "full.pt"), **quiet)
 
     interrupted = dataclasses.replace(cfg, epochs=2)
-    train(_fresh_model(), ds, interrupted, checkpoint_path=tmp_path / "part.pt", **quiet)
+    train(_fresh_model(), ds, interrupted, checkpoint=TrainCheckpoint(tmp_path / "part.pt"), **quiet)
     messages: list[str] = []
     resumed_model = _fresh_model()
-    resumed = train(resumed_model, ds, cfg, checkpoint_path=tmp_path / "part.pt", progress=False, log=messages.append)
+    resumed = train(resumed_model, ds, cfg, checkpoint=TrainCheckpoint(tmp_path / "part.pt"), progress=False,
+                    log=messages.append)
     assert resumed.start_epoch == 2 and len(resumed.losses) == 3
     assert any("resuming after epoch 2" in m for m in messages)
     assert resumed.losses == pytest.approx(full.losses, rel=1e-5)
@@ -176,7 +177,7 @@ def test_resume_continues_from_the_saved_epoch_exactly(tmp_path):
     model, meta = load_checkpoint(tmp_path / "part.pt")
     assert meta["train"]["epoch"] == 3 and model.model_name == DEFAULT_MODEL
     # A finished run resumes to nothing left to do.
-    again = train(_fresh_model(), ds, cfg, checkpoint_path=tmp_path / "part.pt", **quiet)
+    again = train(_fresh_model(), ds, cfg, checkpoint=TrainCheckpoint(tmp_path / "part.pt"), **quiet)
     assert again.start_epoch == 3 and again.losses == pytest.approx(resumed.losses)
 
 
@@ -227,8 +228,9 @@ def test_strategies_trained_in_worker_processes_match_training_in_process():
     sets["ir_i"] = sets["ir_g"][::-1]
     source = _fresh_model().eval()
     cfg = AdaptConfig(epochs=2, lr=1e-3)
-    here = finetune_strategies(source, images, sets, ("pt", "mc", "ir_gi"), cfg, workers=1)
-    apart = finetune_strategies(source, images, sets, ("pt", "mc", "ir_gi"), cfg, workers=2, log=lambda s: None)
+    here = finetune_strategies(source, FinetuneData(images, sets), ("pt", "mc", "ir_gi"), cfg, workers=1)
+    apart = finetune_strategies(source, FinetuneData(images, sets), ("pt", "mc", "ir_gi"), cfg, workers=2,
+                                hooks=Hooks(log=lambda s: None))
     assert list(here) == list(apart) == ["mc", "ir_gi"]
     for strategy in here:
         a, b = here[strategy].state_dict(), apart[strategy].state_dict()
@@ -246,8 +248,8 @@ def test_rehearsal_reaches_the_worker_processes():
     source = _fresh_model().eval()
     cfg = AdaptConfig(epochs=1, lr=1e-3)
     run = lambda workers, strategies, pairs: finetune_strategies(  # noqa: E731
-        source, images, sets, strategies, cfg, workers=workers, rehearsal=pairs, log=lambda s: None,
-        progress=False)["mc"].state_dict()
+        source, FinetuneData(images, sets, pairs), strategies, cfg, workers=workers,
+        hooks=Hooks(log=lambda s: None, progress=False))["mc"].state_dict()
     here, apart, without = run(1, ("mc",), rehearsal), run(2, ("mc", "ir_g"), rehearsal), run(1, ("mc",), ())
     floats = [k for k in here if here[k].is_floating_point()]
     gap = max(float((here[k] - without[k]).abs().max()) for k in floats)
@@ -307,15 +309,15 @@ def test_a_failing_strategy_stops_the_other_workers_at_once():
     sets = {"mc": labels, "ir_g": [lab[:-1] for lab in labels]}  # one row short: ir_g fails on its first batch
     t0 = time.monotonic()
     with pytest.raises(ValueError, match=r"expected uint8 \(48, 64\)"):
-        finetune_strategies(_fresh_model().eval(), images, sets, ("mc", "ir_g"), AdaptConfig(epochs=300),
-                            workers=2, log=lambda s: None)
+        finetune_strategies(_fresh_model().eval(), FinetuneData(images, sets), ("mc", "ir_g"), AdaptConfig(epochs=300),
+                            workers=2, hooks=Hooks(log=lambda s: None))
     # mc's 300 epochs take minutes here (about 3 min on the 2-core VM); waiting for them is the bug.
     # Start-up of the two spawned workers and the failure take seconds.
     assert time.monotonic() - t0 < 60
 
 
 def test_round_runner_reports_and_reuses_the_checkpoints_of_a_round(tmp_path):
-    from uda_ros.pipeline.round import RoundData, run_round
+    from uda_ros.pipeline.round import EvalFrames, ReportContext, RoundCheckpoints, RoundData, run_round
 
     images, labels = _toy_set(4)
     data = RoundData(images, {"pt": labels, "mc": labels}, list(labels), hits=[np.ones(labels[0].shape, bool)] * 4)
@@ -324,9 +326,10 @@ def test_round_runner_reports_and_reuses_the_checkpoints_of_a_round(tmp_path):
     lines = []
 
     def once():
-        return run_round(data, zip(images, labels, strict=True), len(images), source, cfg,
-                         frames={"adapt": 5, "integrated": 4}, config={"bag": "b"}, checkpoint_dir=tmp_path / "round",
-                         checkpoint_meta={"round": 0}, log=lines.append, progress=False)
+        return run_round(data, EvalFrames(zip(images, labels, strict=True), len(images)), source, cfg,
+                         context=ReportContext(frames={"adapt": 5, "integrated": 4}, config={"bag": "b"}),
+                         checkpoints=RoundCheckpoints(tmp_path / "round", meta={"round": 0}),
+                         hooks=Hooks(log=lines.append, progress=False))
 
     first = once()
     report = first.report

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,8 @@ from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
 from uda_ros.mapping.config import MapConfig
 from uda_ros.pipeline.config import AdaptConfig
-from uda_ros.pipeline.round import RoundData, RoundOutcome, run_round
+from uda_ros.pipeline.parallel_finetune import Hooks
+from uda_ros.pipeline.round import EvalFrames, ReportContext, RoundCheckpoints, RoundData, RoundOutcome, run_round
 
 
 #: When the trainer publishes a round's model of the deployed strategy to the segmentation node (its
@@ -269,55 +270,97 @@ class TrainedRound:
     entry: dict[str, Any]
 
 
-def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundRecord, source_model,
-                cfg: AdaptConfig, *, report_dir: Path, config: Mapping[str, Any],
-                stage_timing: Mapping[str, float] | None = None, log: Callable[[str], None] = print,
-                on_start: Callable[[Sequence[str], int], Callable[[str, int], None]] | None = None,
-                sequence: SequenceInfo = SequenceInfo(), test_bag: Path | None = None,
-                source_frames: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = (), lost: int = 0) -> TrainedRound:
-    """Runs one graph round with pipeline.round.run_round and writes its report into report_dir.
+@dataclass(frozen=True)
+class TrainerStores:
+    """What the trainer has stored: the keyframes (colour, Y*, ground truth), the test frames, its rounds."""
+
+    frames: FrameStore
+    test: FrameStore
+    record: RoundRecord
+
+
+@dataclass(frozen=True)
+class RoundReport:
+    """Where a graph round's report goes and what it records besides the round.
+
+    config: the report's config besides cfg (the other nodes' settings override cfg's fields of the same
+    name: they made the pseudo-labels); stage_timing: the other nodes' stages; lost: the frames the
+    player gave up on (report.json frames.lost).
+    """
+
+    dir: Path
+    config: Mapping[str, Any]
+    stage_timing: Mapping[str, float] = field(default_factory=dict)
+    lost: int = 0
+
+
+@dataclass(frozen=True)
+class RoundScoring:
+    """What each round's entry of "rounds" scores every model on besides its report's test frames.
+
+    The test frames of the rooms seen so far and not yet entered (sequence.rooms), and source_frames.
+    With test_bag, every round is scored on that bag read from disk (its rooms from its sim.json)
+    instead of the test frames received so far.
+    """
+
+    sequence: SequenceInfo = SequenceInfo()
+    test_bag: Path | None = None
+    source_frames: Sequence[tuple[np.ndarray, np.ndarray]] = ()
+
+
+@dataclass(frozen=True)
+class TrainerHooks:
+    """How a graph round reports as it goes."""
+
+    log: Callable[[str], None] = print
+    #: on_start(strategies, images) is called before fine-tuning and returns the per-batch progress callback.
+    on_start: Callable[[Sequence[str], int], Callable[[str, int], None]] | None = None
+
+
+def train_round(rnd: Round, stores: TrainerStores, source_model, cfg: AdaptConfig, *, report: RoundReport,
+                scoring: RoundScoring = RoundScoring(), hooks: TrainerHooks = TrainerHooks(),
+                rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> TrainedRound:
+    """Runs one graph round with pipeline.round.run_round and writes its report into report.dir.
 
     Checkpoints go to the round's directory: one that exists is loaded instead of retrained, and an
-    interrupted fine-tuning resumes. on_start(strategies, images) is called before fine-tuning and
-    returns the per-batch progress callback. config: the report's config besides cfg (the other nodes'
-    settings override cfg's fields of the same name: they made the pseudo-labels). A continual
-    ("previous") round fine-tunes the newest finished round's models. Its entry of "rounds" scores every
-    model on the test frames of the rooms seen so far and not yet entered (sequence.rooms) and on
-    source_frames; the final round's report lists every round's entry when there were several. With
-    test_bag, every round is scored on that bag read from disk (its rooms from its sim.json) instead of
-    the test frames received so far. lost: the frames the player gave up on (report.json frames.lost).
+    interrupted fine-tuning resumes. A continual ("previous") round fine-tunes the newest finished round's
+    models; rehearsal: labelled source-domain pairs every strategy also trains on. The final round's report
+    lists every round's entry (scoring) when there were several.
     """
     from uda_ros.models.predictor import Predictor
     from uda_ros.pipeline.stages import evaluate_models
 
     t_round = time.perf_counter()
-    stamps, data = gather_round(rnd, frames, record.labels(rnd.index), cfg, log)
+    record, log, sequence, test_bag = stores.record, hooks.log, scoring.sequence, scoring.test_bag
+    stamps, data = gather_round(rnd, stores.frames, record.labels(rnd.index), cfg, log)
     data.rehearsal = list(rehearsal)
     strategies = cfg.round_strategies()
-    on_batch = (on_start([s for s in strategies if s != "pt"], len(stamps) + len(rehearsal))
-                if on_start is not None else None)
+    on_batch = (hooks.on_start([s for s in strategies if s != "pt"], len(stamps) + len(rehearsal))
+                if hooks.on_start is not None else None)
     seen = rooms_seen(rnd, sequence)
     group = lambda room: None if room is None else "seen" if room in seen else "unseen"  # noqa: E731
     pairs, n_test = (bag_test_frames(test_bag, group) if test_bag is not None
-                     else test_pairs(test, log, lambda s: group(sequence.room_of(s))))
+                     else test_pairs(stores.test, log, lambda s: group(sequence.room_of(s))))
     model_name = getattr(source_model, "model_name", None)
+    config = report.config
     run_config = {**config, "round": rnd.index, "final": rnd.final, "voxel_size": rnd.voxel_size,
                   "map_snapshot": rnd.map_snapshot, "continual": rnd.continual, "source_replay": len(rehearsal)}
     # The provenance records the inputs with their fingerprints, the graph's own settings (deploy mode, the
     # other nodes' reported ones, the round) beside the configs; the map's is the mapping node's at this voxel size.
     inputs = {"bag": config.get("bag"), "test_bag": test_bag, "model": config.get("model")}
-    outcome = run_round(
-        data, pairs, n_test, source_model, cfg, strategies=strategies,
-        frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated, "lost": lost},
+    context = ReportContext(
+        frames={"adapt": len(rnd.keyframes), "integrated": rnd.map_frames_integrated, "lost": report.lost},
         config={**cfg.to_dict(), **run_config},
         settings={"command": "graph", **{k: v for k, v in run_config.items() if k not in (*inputs, "map_snapshot")}},
-        inputs=inputs,
-        map_config=MapConfig(voxel_size=rnd.voxel_size),
-        stage_timing=stage_timing, started=t_round, checkpoint_dir=record.dir(rnd.index),
-        checkpoint_meta={"round": rnd.index, "keyframes": len(stamps)},
-        log=lambda text: log(f"round {rnd.index}: {text}"), on_batch=on_batch, progress=False,
-        start_models=start_models(rnd, record, strategies, model_name, cfg.device, log))
+        inputs=inputs, map_config=MapConfig(voxel_size=rnd.voxel_size), stage_timing=report.stage_timing,
+        started=t_round)
+    checkpoints = RoundCheckpoints(dir=record.dir(rnd.index), meta={"round": rnd.index, "keyframes": len(stamps)},
+                                   start_models=start_models(rnd, record, strategies, model_name, cfg.device, log))
+    outcome = run_round(data, EvalFrames(pairs, n_test), source_model, cfg, strategies=strategies, context=context,
+                        checkpoints=checkpoints,
+                        hooks=Hooks(log=lambda text: log(f"round {rnd.index}: {text}"), on_batch=on_batch,
+                                    progress=False))
+    source_frames = scoring.source_frames
     source = evaluate_models({s: Predictor(m, device=cfg.device) for s, m in outcome.models.items()},
                              source_frames, figure_rows=0).miou if source_frames else {}
     entry = round_entry(rnd, len(stamps), outcome, seen, source)
@@ -325,4 +368,4 @@ def train_round(rnd: Round, frames: FrameStore, test: FrameStore, record: RoundR
         rounds = [*(e for e in record.entries() if e["round"] < rnd.index), entry]
         if len(rounds) > 1:
             outcome.report["rounds"] = rounds
-    return TrainedRound(outcome, outcome.write(report_dir, cfg.figure_rows), len(stamps), entry)
+    return TrainedRound(outcome, outcome.write(report.dir, cfg.figure_rows), len(stamps), entry)

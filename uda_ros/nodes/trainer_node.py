@@ -36,7 +36,8 @@ from uda_ros.graph import (TOPIC_KEYFRAME, TOPIC_MODEL_CHUNKS, TOPIC_MULTIVIEW_H
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
 from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
-from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, round_sets, train_round
+from uda_ros.graph.trainer_round import (RoundRecord, RoundReport, RoundScoring, TrainerHooks, TrainerStores,
+                                        complete_keyframes, publishes, round_sets, train_round)
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes import ros_convert as rc
@@ -341,12 +342,13 @@ class TrainerNode(Node):
                   "model": str(self.model_path), "model_name": self.model_name, "deploy": self.deploy,
                   **node_settings(progress)}
         try:
-            result = train_round(rnd, self.frames, self.test, self.record, self.source_model, self.cfg,
-                                 report_dir=self.run_dir if rnd.final else self.record.dir(rnd.index), config=config,
-                                 stage_timing=stage_seconds(progress), log=self.get_logger().info,
-                                 on_start=self._start_training, sequence=self.sequence, test_bag=self.test_bag,
-                                 source_frames=self.source_frames, rehearsal=self.rehearsal,
-                                 lost=int(progress.get("bag_player_node", {}).get("lost", 0)))
+            result = train_round(
+                rnd, TrainerStores(self.frames, self.test, self.record), self.source_model, self.cfg,
+                report=RoundReport(self.run_dir if rnd.final else self.record.dir(rnd.index), config,
+                                   stage_timing=stage_seconds(progress),
+                                   lost=int(progress.get("bag_player_node", {}).get("lost", 0))),
+                scoring=RoundScoring(self.sequence, self.test_bag, self.source_frames),
+                hooks=TrainerHooks(self.get_logger().info, self._start_training), rehearsal=self.rehearsal)
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")

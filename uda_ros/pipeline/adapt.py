@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +27,7 @@ from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.split import adapt_count
 from uda_ros.io.topics import BagTopics
 from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig, label_sets_needed
-from uda_ros.pipeline.round import RoundData, round_provenance, run_round
+from uda_ros.pipeline.round import EvalFrames, ReportContext, RoundData, RoundOutcome, round_provenance, run_round
 from uda_ros.pipeline.stages import build_segmenter, instance_masker, make_refiners
 
 
@@ -76,24 +76,51 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
     """Runs every requested strategy and writes report.json, report.md and figures into run.out."""
     import torch
 
-    from uda_ros.mapping.instance_layer import InstanceConfig, InstanceLayer, InstanceMemoryError
-    from uda_ros.mapping.label_renderer import LabelRenderer
-    from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF, valid_pose
-    from uda_ros.models.checkpoint import check_reference_format, default_checkpoint_path, load_checkpoint
-    from uda_ros.models.predictor import Predictor
-    from uda_ros.models.registry import input_norm_of, num_outputs
+    model_path = _check(run)
+    torch.manual_seed(run.config.seed)
+    clock, started = Stopwatch(), time.perf_counter()
+    bags = _open_bags(run)
+    tsdf = _empty_map(run, bags)
+    source_model, model_meta = _load_source(run, model_path)
+    y_stars, integrated = _map_pass(run, bags, tsdf, _labeller(run, source_model), clock)
+    data, layer = _label_pass(run, bags, tsdf, y_stars, clock)
+    test = EvalFrames(((f.rgb, f.semantic_gt) for f in _take(bags.test_reader, bags.test, "evaluate")), len(bags.test))
+    context = ReportContext(
+        frames={"adapt": len(bags.adapt), "integrated": integrated},
+        config={**_config_dict(run, model_path, model_meta, source_model),
+                **({"instance_layer": layer.cfg.to_dict()} if layer is not None else {})},
+        stage_timing=clock.seconds, started=started, settings=_settings(run), inputs=_inputs(run, model_path),
+        map_config=tsdf.cfg)
+    outcome = run_round(data, test, source_model, run.config, context=context)
+    _write(run, outcome, model_path)
+    return outcome.report
 
+
+@dataclass(frozen=True)
+class _Bags:
+    """The run's open bags and the frames of each that are adapted on and tested."""
+
+    reader: BagReader
+    test_reader: BagReader
+    adapt: range
+    test: range
+
+
+def _check(run: AdaptRun) -> Path:
+    """The source model's checkpoint, once the run's settings and where it writes are checked."""
     from uda_ros.io import outputs
-    from uda_ros.io.atomic import atomic_path
+    from uda_ros.models.checkpoint import default_checkpoint_path
 
     run.validate()
-    cfg = run.config
     model_path = Path(run.model) if run.model else default_checkpoint_path()
-    outputs.check_out(run.out, outputs.RUN, inputs=(run.bag, run.test_bag, model_path, cfg.sam_checkpoint),
+    outputs.check_out(run.out, outputs.RUN, inputs=(run.bag, run.test_bag, model_path, run.config.sam_checkpoint),
                       force=run.force)
-    torch.manual_seed(cfg.seed)
-    clock = Stopwatch()
-    t_total = time.perf_counter()
+    return model_path
+
+
+def _open_bags(run: AdaptRun) -> _Bags:
+    """The bags, split into adapt and test frames; a --labels-topic that cannot label every adapt frame is
+    refused here, before any work (a frame without Y* could be neither mapped nor trained on)."""
     gt_topic = run.topics.semantic_gt
     extra = [run.labels_topic] if run.labels_topic and run.labels_topic != gt_topic else []
     reader = BagReader(run.bag, run.topics, label_topics=extra)
@@ -101,31 +128,58 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
         raise InputError(f"{run.bag}: --labels-topic {run.labels_topic} is not in the bag")
     if run.test_bag is not None:
         test_reader = BagReader(run.test_bag, run.topics)
-        adapt_idx, test_idx = range(len(reader)), range(len(test_reader))
+        bags = _Bags(reader, test_reader, range(len(reader)), range(len(test_reader)))
     else:
-        test_reader = reader
-        n_adapt = adapt_count(len(reader), cfg.adapt_fraction)
-        adapt_idx, test_idx = range(n_adapt), range(n_adapt, len(reader))
-    if len(adapt_idx) == 0:
+        n_adapt = adapt_count(len(reader), run.config.adapt_fraction)
+        bags = _Bags(reader, reader, range(n_adapt), range(n_adapt, len(reader)))
+    if len(bags.adapt) == 0:
         raise InputError(f"{run.bag}: no frames to adapt on")
-    if run.labels_topic is not None and (n := reader.message_count(run.labels_topic)) < len(adapt_idx):
-        # Checked here, before any work: a frame without Y* could be neither mapped nor trained on.
-        raise InputError(f"{run.bag}: --labels-topic {run.labels_topic} has {n} messages for {len(adapt_idx)} adapt "
+    if run.labels_topic is not None and (n := reader.message_count(run.labels_topic)) < len(bags.adapt):
+        raise InputError(f"{run.bag}: --labels-topic {run.labels_topic} has {n} messages for {len(bags.adapt)} adapt "
                          "frames; it must label every frame")
-    # A voxel size at which one frame cannot fit in the map's memory budget is refused before the work.
-    tsdf = SemanticTSDF(map_config(cfg))
-    first = next((f for f in itertools.islice(iter(reader), adapt_idx.start, adapt_idx.stop) if f.pose is not None), None)
+    return bags
+
+
+def _memory_error(run: AdaptRun, exc: Exception) -> InputError:
+    """The one-line error of a map or instance layer outgrowing its memory budget at the run's voxel size."""
+    return InputError(f"{run.bag}: --voxel-size {run.config.voxel_size:g}: {exc}")
+
+
+def _empty_map(run: AdaptRun, bags: _Bags):
+    """The semantic TSDF to fuse the adapt frames into; a voxel size at which one frame cannot fit in the
+    map's memory budget is refused here, before the work."""
+    from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
+
+    tsdf = SemanticTSDF(map_config(run.config))
+    frames = itertools.islice(iter(bags.reader), bags.adapt.start, bags.adapt.stop)
+    first = next((f for f in frames if f.pose is not None), None)
     try:
         if first is not None:
             tsdf.check_frame_fits(first)
     except MapMemoryError as exc:
-        raise InputError(f"{run.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
+        raise _memory_error(run, exc) from None
+    return tsdf
 
-    source_model, model_meta = load_checkpoint(model_path, device=cfg.device, input_norm=run.input_norm)
-    if run.save_models and run.save_format == "reference":  # refused before any work
+
+def _load_source(run: AdaptRun, model_path: Path):
+    """(source model, its checkpoint's meta); a model that cannot be saved in run.save_format is refused
+    before any work."""
+    from uda_ros.models.checkpoint import check_reference_format, load_checkpoint
+    from uda_ros.models.registry import input_norm_of, num_outputs
+
+    source_model, model_meta = load_checkpoint(model_path, device=run.config.device, input_norm=run.input_norm)
+    if run.save_models and run.save_format == "reference":
         check_reference_format(source_model.model_name, num_outputs(source_model), input_norm_of(source_model),
                                source=str(model_path))
-    predictor = Predictor(source_model, device=cfg.device)
+    return source_model, model_meta
+
+
+def _labeller(run: AdaptRun, source_model) -> Callable[[Frame], np.ndarray]:
+    """Y* of a frame: the source model's prediction, or the frame's message on run.labels_topic."""
+    from uda_ros.models.predictor import Predictor
+
+    predictor = Predictor(source_model, device=run.config.device)
+    gt_topic = run.topics.semantic_gt
 
     def y_star(frame: Frame) -> np.ndarray:
         if run.labels_topic is None:
@@ -136,14 +190,23 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
                              "(--labels-topic must label every frame)")
         return labels
 
-    # Pass 1: Y* for every adapt frame, fused into the map. Y* is kept (uint8, small) for pass 2.
-    # The map's memory (storage, growth, integration) is bounded by its budget; a voxel size at which
-    # one frame cannot fit is refused here, before the work, and a map that outgrows the budget later
-    # stops the run with one line (MapMemoryError), its memory never beyond the budget.
+    return y_star
+
+
+def _map_pass(run: AdaptRun, bags: _Bags, tsdf, y_star: Callable[[Frame], np.ndarray],
+              clock: Stopwatch) -> tuple[list[np.ndarray], int]:
+    """Pass 1: (Y* of every adapt frame, how many were integrated), each fused into the map. Y* is kept
+    (uint8, small) for pass 2.
+
+    The map's memory (storage, growth, integration) is bounded by its budget: a map that outgrows it
+    stops the run with one line (MapMemoryError), its memory never beyond the budget.
+    """
+    from uda_ros.mapping.semantic_tsdf import MapMemoryError
+
+    y_stars: list[np.ndarray] = []
+    integrated = 0
     try:
-        y_stars: list[np.ndarray] = []
-        integrated = 0
-        for frame in _take(reader, adapt_idx, "segment+integrate"):
+        for frame in _take(bags.reader, bags.adapt, "segment+integrate"):
             t0 = time.perf_counter()
             y_stars.append(y_star(frame))
             clock.add("segment", t0)
@@ -151,10 +214,23 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
             integrated += bool(tsdf.integrate_frame(frame, y_stars[-1]))
             clock.add("integrate", t0)
     except MapMemoryError as exc:
-        raise InputError(f"{run.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
+        raise _memory_error(run, exc) from None
+    return y_stars, integrated
 
-    # Pass 2: Y^MC rendered from the finished map at each pose, refined into Y^IR. A frame without a
-    # valid pose has no view of the map, so no Y^MC: it is neither trained on nor scored (for no set).
+
+def _label_pass(run: AdaptRun, bags: _Bags, tsdf, y_stars: list[np.ndarray], clock: Stopwatch):
+    """Pass 2: (the round's data, the instance layer or None): Y^MC rendered from the finished map at each
+    pose, refined into Y^IR, and with ir_3d, each frame's informed masks lifted into the instance layer
+    and painted with their instances' classes (Y^IR3D) once every frame is lifted.
+
+    A frame without a valid pose has no view of the map, so no Y^MC: it is neither trained on nor
+    scored (for no set).
+    """
+    from uda_ros.mapping.instance_layer import InstanceConfig, InstanceLayer, InstanceMemoryError
+    from uda_ros.mapping.label_renderer import LabelRenderer
+    from uda_ros.mapping.semantic_tsdf import valid_pose
+
+    cfg, reader = run.config, bags.reader
     refined = label_sets_needed(cfg.strategies)
     instances = "ir_3d" in cfg.strategies
     seg = (build_segmenter(cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint, device=cfg.device)
@@ -168,7 +244,7 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
     renderer = LabelRenderer(tsdf, cfg.render)
     data = RoundData(images=[], label_sets={"pt": [], "mc": [], **{n: [] for n in refiners}}, gts=[],
                      oracle_sets={n: [] for n in oracles})
-    for i, frame in enumerate(_take(reader, adapt_idx, "render+refine")):
+    for i, frame in enumerate(_take(reader, bags.adapt, "render+refine")):
         if not valid_pose(frame.pose):
             continue
         t0 = time.perf_counter()
@@ -189,38 +265,42 @@ def run_adapt(run: AdaptRun) -> dict[str, Any]:
             try:
                 lifted.append((masks, layer.lift(masks, rendered.depth, frame.intrinsics, frame.pose)))
             except InstanceMemoryError as exc:
-                raise InputError(f"{run.bag}: --voxel-size {cfg.voxel_size:g}: {exc}") from None
+                raise _memory_error(run, exc) from None
             clock.add("instances", t0)
         for name, refine in oracles.items():
             data.oracle_sets[name].append(refine(frame, y_mc))
         data.images.append(frame.rgb)
         data.gts.append(frame.semantic_gt)
         data.instances.append(frame.instance_gt)
-
     if layer is not None:
-        t0 = time.perf_counter()
-        classes = layer.instance_classes(tsdf)
-        data.label_sets["ir_3d"] = []
-        for (masks, ids), y_mc in zip(lifted, data.label_sets["mc"], strict=True):
-            y_3d, painted = layer.paint(masks, ids, classes, y_mc)
-            data.label_sets["ir_3d"].append(y_3d)
-            data.instance_hits.append(painted)
-        clock.add("instances", t0)
+        _paint_instances(layer, lifted, tsdf, data, clock)
+    return data, layer
 
-    outcome = run_round(data, ((f.rgb, f.semantic_gt) for f in _take(test_reader, test_idx, "evaluate")),
-                        len(test_idx), source_model, cfg, frames={"adapt": len(adapt_idx), "integrated": integrated},
-                        config={**_config_dict(run, model_path, model_meta, source_model),
-                                **({"instance_layer": layer.cfg.to_dict()} if layer is not None else {})},
-                        stage_timing=clock.seconds, started=t_total, settings=_settings(run),
-                        inputs=_inputs(run, model_path), map_config=tsdf.cfg)
-    # The run directory is written beside `out` and then replaces it whole: no file of an older run stays.
+
+def _paint_instances(layer, lifted: list[tuple[np.ndarray, np.ndarray]], tsdf, data: RoundData,
+                     clock: Stopwatch) -> None:
+    """Y^IR3D of every posed frame into data: its lifted masks painted with their instances' classes."""
+    t0 = time.perf_counter()
+    classes = layer.instance_classes(tsdf)
+    data.label_sets["ir_3d"] = []
+    for (masks, ids), y_mc in zip(lifted, data.label_sets["mc"], strict=True):
+        y_3d, painted = layer.paint(masks, ids, classes, y_mc)
+        data.label_sets["ir_3d"].append(y_3d)
+        data.instance_hits.append(painted)
+    clock.add("instances", t0)
+
+
+def _write(run: AdaptRun, outcome: RoundOutcome, model_path: Path) -> None:
+    """The run directory, written beside `out` and then replacing it whole: no file of an older run stays."""
+    from uda_ros.io import outputs
+    from uda_ros.io.atomic import atomic_path
+
     with atomic_path(run.out, owned=outputs.owned_by(outputs.RUN, run.force)) as run_dir:
         run_dir.mkdir()
         outputs.write_marker(run_dir, outputs.RUN_MARKER, kind="run", command="adapt")
-        outcome.write(run_dir, cfg.figure_rows)
+        outcome.write(run_dir, run.config.figure_rows)
         if run.save_models:
             _save_models(run, outcome.models, model_path, run_dir)
-    return outcome.report
 
 
 def map_config(cfg: AdaptConfig):

@@ -13,13 +13,13 @@ import multiprocessing as mp
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
 from uda_ros.pipeline.config import TRAINING_LABELS, AdaptConfig, epochs_for
-from uda_ros.pipeline.stages import finetune
+from uda_ros.pipeline.stages import FinetuneData, finetune
 
 #: State of one worker process, set once by _init_worker (the images are large; tasks stay small).
 _WORKER: dict = {}
@@ -44,12 +44,23 @@ def _train_path(checkpoint_dir: Path | None, strategy: str) -> Path | None:
     return None if checkpoint_dir is None else Path(checkpoint_dir) / f"{strategy}.train.pt"
 
 
-def _init_worker(models, images, label_sets, rehearsal, cfg, threads, done, stop, messages, checkpoint_dir) -> None:
+@dataclass(frozen=True)
+class Hooks:
+    """How a round's fine-tuning reports as it goes."""
+
+    log: Callable[[str], None] = tqdm.write
+    #: on_batch(strategy, images) after every optimiser step of a strategy.
+    on_batch: Callable[[str, int], None] | None = None
+    #: tqdm bars (off in nodes, which log instead).
+    progress: bool = True
+
+
+def _init_worker(models, data: FinetuneData, cfg, threads, done, stop, messages, checkpoint_dir) -> None:
     import torch
 
     torch.set_num_threads(threads)
-    _WORKER.update(models=models, images=images, label_sets=label_sets, rehearsal=rehearsal, cfg=cfg, done=done,
-                   stop=stop, messages=messages, checkpoint_dir=checkpoint_dir)
+    _WORKER.update(models=models, data=data, cfg=cfg, done=done, stop=stop, messages=messages,
+                   checkpoint_dir=checkpoint_dir)
 
 
 def _train_in_worker(strategy: str) -> dict:
@@ -62,38 +73,32 @@ def _train_in_worker(strategy: str) -> dict:
         if w["stop"].value:
             raise RuntimeError(f"{strategy}: stopped, another strategy failed")
 
-    model = finetune(copy.deepcopy(w["models"][strategy]), w["images"], w["label_sets"], strategy, w["cfg"], progress=False,
+    model = finetune(copy.deepcopy(w["models"][strategy]), w["data"], strategy, w["cfg"], progress=False,
                      checkpoint_path=_train_path(w["checkpoint_dir"], strategy),
-                     log=lambda msg: w["messages"].put(f"{strategy}: {msg}"), on_batch=on_batch,
-                     rehearsal=w["rehearsal"])
+                     log=lambda msg: w["messages"].put(f"{strategy}: {msg}"), on_batch=on_batch)
     return {k: v.cpu() for k, v in model.state_dict().items()}
 
 
-def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapping[str, list[np.ndarray]],
-                        strategies: Sequence[str], cfg: AdaptConfig, *, workers: int = 0,
-                        log: Callable[[str], None] = tqdm.write,
-                        on_batch: Callable[[str, int], None] | None = None,
-                        checkpoint_dir: Path | None = None, progress: bool = True,
-                        start_models: Mapping[str, object] | None = None,
-                        rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> dict:
+def finetune_strategies(source_model, data: FinetuneData, strategies: Sequence[str], cfg: AdaptConfig, *,
+                        workers: int = 0, hooks: Hooks = Hooks(), checkpoint_dir: Path | None = None,
+                        start_models: Mapping[str, object] | None = None) -> dict:
     """{strategy: fine-tuned copy of source_model, in eval mode} for every strategy but pt.
 
-    rehearsal: labelled source-domain (rgb, ground truth) pairs every strategy also trains on.
     start_models: {strategy: model} fine-tuned instead of source_model for those strategies (the
     graph's continual rounds carry each strategy's model on).
     workers: processes to train in (0 = auto_workers); 1 trains one strategy after the other here.
-    on_batch(strategy, images) follows each strategy's progress. With checkpoint_dir, each strategy's
-    training state is kept in CHECKPOINT_DIR/<strategy>.train.pt after every epoch, and an interrupted
-    fine-tuning resumes from it. progress: tqdm bars (off in nodes, which log instead).
+    With checkpoint_dir, each strategy's training state is kept in CHECKPOINT_DIR/<strategy>.train.pt
+    after every epoch, and an interrupted fine-tuning resumes from it.
     """
+    log, on_batch = hooks.log, hooks.on_batch
     todo = [s for s in strategies if s != "pt"]
     if not todo:
         return {}
     start = {s: (start_models or {}).get(s, source_model) for s in todo}
     workers = min(workers or auto_workers(len(todo), cfg.device), len(todo))
     if workers <= 1:
-        return {s: finetune(copy.deepcopy(start[s]), images, label_sets, s, cfg, log=log, progress=progress,
-                            checkpoint_path=_train_path(checkpoint_dir, s), rehearsal=rehearsal,
+        return {s: finetune(copy.deepcopy(start[s]), data, s, cfg, log=log, progress=hooks.progress,
+                            checkpoint_path=_train_path(checkpoint_dir, s),
                             on_batch=None if on_batch is None else lambda n, s=s: on_batch(s, n))
                 for s in todo}
 
@@ -101,13 +106,14 @@ def finetune_strategies(source_model, images: list[np.ndarray], label_sets: Mapp
     done, stop, messages = {s: ctx.Value("q", 0) for s in todo}, ctx.Value("b", 0), ctx.SimpleQueue()
     threads = max(1, (os.cpu_count() or 1) // workers)
     needed = {name for s in todo for name in TRAINING_LABELS[s]}
-    init = (start, images, {k: v for k, v in label_sets.items() if k in needed}, list(rehearsal), cfg, threads, done,
-            stop, messages, checkpoint_dir)
-    total = sum(images_trained(len(images) + len(rehearsal), s, cfg) for s in todo)
+    needed_data = replace(data, label_sets={k: v for k, v in data.label_sets.items() if k in needed},
+                          rehearsal=list(data.rehearsal))
+    init = (start, needed_data, cfg, threads, done, stop, messages, checkpoint_dir)
+    total = sum(images_trained(len(data.images) + len(data.rehearsal), s, cfg) for s in todo)
     log(f"fine-tuning {', '.join(todo)} in {workers} processes of {threads} thread(s)")
     models = {}
     seen = dict.fromkeys(todo, 0)
-    bar = tqdm(total=total, desc=f"train x{workers}", unit="img", disable=not progress)
+    bar = tqdm(total=total, desc=f"train x{workers}", unit="img", disable=not hooks.progress)
     try:
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=init) as pool:
             pending = {pool.submit(_train_in_worker, s): s for s in todo}

@@ -10,19 +10,20 @@ bag, the trainer from what arrived over DDS.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from uda_ros.eval import provenance
 from uda_ros.mapping.config import MapConfig
 from uda_ros.pipeline.config import AdaptConfig
+from uda_ros.pipeline.parallel_finetune import Hooks, finetune_strategies
 from uda_ros.pipeline.stages import (
     Evaluation,
+    FinetuneData,
     confident_labels,
     evaluate_models,
     hit_fraction,
@@ -88,35 +89,56 @@ def round_provenance(cfg: AdaptConfig, strategies: Sequence[str], *, settings: M
     return provenance.collect(config, inputs)
 
 
-def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
-              source_model, cfg: AdaptConfig, *, strategies: Sequence[str] | None = None,
-              frames: Mapping[str, int], config: Mapping[str, Any], stage_timing: Mapping[str, float] | None = None,
-              started: float | None = None, checkpoint_dir: Path | None = None,
-              checkpoint_meta: Mapping[str, Any] | None = None, log: Callable[[str], None] = tqdm.write,
-              on_batch: Callable[[str, int], None] | None = None, progress: bool = True,
-              start_models: Mapping[str, Any] | None = None, settings: Mapping[str, Any] | None = None,
-              inputs: Mapping[str, Any] | None = None, map_config: MapConfig | None = None) -> RoundOutcome:
-    """Scores, fine-tunes (strategies, default cfg.strategies) and evaluates one round; returns its report.
+@dataclass(frozen=True)
+class EvalFrames:
+    """The frames every model of a round is evaluated on: (rgb, ground truth[, group]) tuples, read as
+    they are evaluated; frames that name a group are also scored per group (outcome.evaluation.groups)."""
 
-    test_frames: (rgb, ground truth[, group]) tuples, n_test of them (for the figure's spacing); frames
-    that name a group are also scored per group (outcome.evaluation.groups). frames: the
-    caller's counts ("adapt", "integrated", and "lost": frames the node graph gave up on); config: what the
-    report's config records besides cfg;
-    stage_timing: the caller's stages before this (segment, integrate, render, refine), timed from
-    `started` (perf_counter; default now) to the end for timing_s.total.
+    frames: Iterable[tuple]
+    #: How many there are (for the figure's spacing).
+    count: int
 
-    With checkpoint_dir, each fine-tuned model is saved to CHECKPOINT_DIR/<strategy>.pt (with
-    checkpoint_meta), one that exists is loaded instead of retrained, and an interrupted fine-tuning
-    resumes from CHECKPOINT_DIR/<strategy>.train.pt. start_models: {strategy: model} fine-tuned instead of
-    the source model (continual rounds); "pt" stays the source model.
 
-    settings, inputs, map_config: what the report's provenance records besides cfg (round_provenance).
+@dataclass(frozen=True)
+class ReportContext:
+    """What a round's report records besides its results."""
+
+    #: The caller's counts: "adapt", "integrated", and "lost" (frames the node graph gave up on).
+    frames: Mapping[str, int]
+    #: What the report's config records besides the strategies.
+    config: Mapping[str, Any]
+    #: The caller's stages before the round (segment, integrate, render, refine), in seconds.
+    stage_timing: Mapping[str, float] = field(default_factory=dict)
+    #: perf_counter at the start of the caller's stages, for timing_s.total (None: the round's start).
+    started: float | None = None
+    #: What the provenance records besides the AdaptConfig (round_provenance).
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    inputs: Mapping[str, Any] = field(default_factory=dict)
+    map_config: MapConfig | None = None
+
+
+@dataclass(frozen=True)
+class RoundCheckpoints:
+    """Where a round keeps its fine-tuned models and what they start from.
+
+    With dir, each fine-tuned model is saved to DIR/<strategy>.pt (with meta), one that exists is loaded
+    instead of retrained, and an interrupted fine-tuning resumes from DIR/<strategy>.train.pt.
+    start_models: {strategy: model} fine-tuned instead of the source model (continual rounds); "pt" stays
+    the source model.
     """
-    from uda_ros.models.checkpoint import load_checkpoint, save_checkpoint
-    from uda_ros.models.predictor import Predictor
-    from uda_ros.pipeline.parallel_finetune import finetune_strategies
 
-    started = time.perf_counter() if started is None else started
+    dir: Path | None = None
+    meta: Mapping[str, Any] = field(default_factory=dict)
+    start_models: Mapping[str, Any] = field(default_factory=dict)
+
+
+def run_round(data: RoundData, test: EvalFrames, source_model, cfg: AdaptConfig, *,
+              strategies: Sequence[str] | None = None, context: ReportContext,
+              checkpoints: RoundCheckpoints = RoundCheckpoints(), hooks: Hooks = Hooks()) -> RoundOutcome:
+    """Scores, fine-tunes (strategies, default cfg.strategies) and evaluates one round; returns its outcome."""
+    from uda_ros.models.predictor import Predictor
+
+    started = time.perf_counter() if context.started is None else context.started
     strategies = list(cfg.strategies if strategies is None else strategies)
     report: dict[str, Any] = {}
     per_class: dict[str, dict] = {"pseudo_labels": {}, "adapted": {}}
@@ -128,43 +150,19 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
             report["instance_purity"] = instance_purity(data.label_sets, data.instances, data.gts)
 
     t0 = time.perf_counter()
-    models: dict[str, Any] = {"pt": source_model}
-    checkpoints: dict[str, Path] = {}
-    model_name = getattr(source_model, "model_name", None)
-    todo = [s for s in strategies if s != "pt"]
-    if checkpoint_dir is not None:
-        checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        checkpoints = {s: checkpoint_dir / f"{s}.pt" for s in todo}
-        for s in [s for s in todo if checkpoints[s].is_file()]:
-            log(f"{s} already trained, loading {checkpoints[s]}")
-            models[s], _ = load_checkpoint(checkpoints[s], model_name, device=cfg.device)
-            todo.remove(s)
-    train_sets = data.label_sets
-    if cfg.pseudo_weight == "confidence" and todo:
-        if len(data.confidence) != len(data.images):
-            raise ValueError(f"pseudo_weight confidence: {len(data.confidence)} confidence images for "
-                             f"{len(data.images)} keyframes")
-        train_sets = confident_labels(data.label_sets, data.confidence, cfg.pseudo_threshold)
-    trained = finetune_strategies(source_model, data.images, train_sets, todo, cfg, workers=cfg.train_workers,
-                                  log=log, on_batch=on_batch, checkpoint_dir=checkpoint_dir, progress=progress,
-                                  start_models=start_models, rehearsal=data.rehearsal)
-    models.update(trained)
-    if checkpoint_dir is not None:
-        for s, model in trained.items():
-            save_checkpoint(model, checkpoints[s], model_name=model_name,
-                            meta={"strategy": s, **(checkpoint_meta or {})})
-            (checkpoint_dir / f"{s}.train.pt").unlink(missing_ok=True)
+    models, saved = _fine_tune(data, source_model, cfg, [s for s in strategies if s != "pt"], checkpoints, hooks)
     timing = {"train": time.perf_counter() - t0}
 
     t0 = time.perf_counter()
     predictors = {s: Predictor(models[s], device=cfg.device) for s in ["pt", *[s for s in strategies if s != "pt"]]}
-    evaluation = evaluate_models(predictors, test_frames, figure_rows=cfg.figure_rows,
-                                 figure_every=max(1, n_test // cfg.figure_rows))
+    evaluation = evaluate_models(predictors, test.frames, figure_rows=cfg.figure_rows,
+                                 figure_every=max(1, test.count // cfg.figure_rows))
     timing["evaluate"] = time.perf_counter() - t0
     if evaluation.miou:
         report["adapted"] = {s: evaluation.miou[s] for s in strategies if s in evaluation.miou}
         per_class["adapted"] = evaluation.per_class
     report["per_class"] = per_class
+    frames = context.frames
     report["frames"] = {"adapt": frames["adapt"], "test": evaluation.frames, "integrated": frames["integrated"],
                         "scored": len(data.gts) if data.scored else 0, "lost": frames.get("lost", 0)}
     known = [(h, g) for h, g in zip(data.hits, data.gts, strict=True) if h is not None] if data.hits else []
@@ -172,9 +170,42 @@ def run_round(data: RoundData, test_frames: Iterable[tuple], n_test: int,
         report["coverage"] = {"mc_hit": hit_fraction([h for h, _ in known], [g for _, g in known])}
     if data.instance_hits:
         report.setdefault("coverage", {})["ir_3d"] = hit_fraction(data.instance_hits, data.gts)
-    report["config"] = {**config, "strategies": strategies}
-    report["provenance"] = round_provenance(cfg, strategies, settings=settings or {}, inputs=inputs or {},
-                                            map_config=map_config)
+    report["config"] = {**context.config, "strategies": strategies}
+    report["provenance"] = round_provenance(cfg, strategies, settings=context.settings, inputs=context.inputs,
+                                            map_config=context.map_config)
     timing["total"] = time.perf_counter() - started
-    report["timing_s"] = {k: round(v, 2) for k, v in {**(stage_timing or {}), **timing}.items()}
-    return RoundOutcome(report, models, evaluation, data, checkpoints)
+    report["timing_s"] = {k: round(v, 2) for k, v in {**context.stage_timing, **timing}.items()}
+    return RoundOutcome(report, models, evaluation, data, saved)
+
+
+def _fine_tune(data: RoundData, source_model, cfg: AdaptConfig, todo: list[str], checkpoints: RoundCheckpoints,
+               hooks: Hooks) -> tuple[dict[str, Any], dict[str, Path]]:
+    """({strategy: model}, pt the source model, {strategy: its checkpoint}) of the strategies in todo: loaded
+    where checkpoints.dir holds one, fine-tuned (and saved there) otherwise."""
+    from uda_ros.models.checkpoint import load_checkpoint, save_checkpoint
+
+    models: dict[str, Any] = {"pt": source_model}
+    saved: dict[str, Path] = {}
+    model_name = getattr(source_model, "model_name", None)
+    if checkpoints.dir is not None:
+        checkpoints.dir.mkdir(parents=True, exist_ok=True)
+        saved = {s: checkpoints.dir / f"{s}.pt" for s in todo}
+        for s in [s for s in todo if saved[s].is_file()]:
+            hooks.log(f"{s} already trained, loading {saved[s]}")
+            models[s], _ = load_checkpoint(saved[s], model_name, device=cfg.device)
+            todo.remove(s)
+    train_sets = data.label_sets
+    if cfg.pseudo_weight == "confidence" and todo:
+        if len(data.confidence) != len(data.images):
+            raise ValueError(f"pseudo_weight confidence: {len(data.confidence)} confidence images for "
+                             f"{len(data.images)} keyframes")
+        train_sets = confident_labels(data.label_sets, data.confidence, cfg.pseudo_threshold)
+    trained = finetune_strategies(source_model, FinetuneData(data.images, train_sets, data.rehearsal), todo, cfg,
+                                  workers=cfg.train_workers, hooks=hooks, checkpoint_dir=checkpoints.dir,
+                                  start_models=checkpoints.start_models)
+    models.update(trained)
+    if checkpoints.dir is not None:
+        for s, model in trained.items():
+            save_checkpoint(model, saved[s], model_name=model_name, meta={"strategy": s, **checkpoints.meta})
+            (checkpoints.dir / f"{s}.train.pt").unlink(missing_ok=True)
+    return models, saved

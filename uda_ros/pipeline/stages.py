@@ -111,23 +111,31 @@ def confident_labels(label_sets: Mapping[str, list[np.ndarray]], confidence: Seq
             for name, labels in label_sets.items()}
 
 
-def finetune(model, images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,
-             cfg: AdaptConfig, *, checkpoint_path: Path | None = None, progress: bool = True, log=print,
-             on_batch=None, rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()):
-    """Fine-tunes `model` in place for one strategy on (RGB, pseudo-label) pairs; returns it in eval mode.
+@dataclass(frozen=True)
+class FinetuneData:
+    """What the strategies of a round fine-tune on: (RGB, pseudo-label) pairs and rehearsal pairs."""
 
-    labels maps a label set name ("mc", "ir_g", "ir_i") to one label image per entry of `images`. The
-    model keeps its class layout and input normalisation (models/registry.py). rehearsal: labelled
-    source-domain (rgb, ground truth) pairs trained on beside them (train/rehearsal.py).
+    images: Sequence[np.ndarray]
+    #: Label set name ("mc", "ir_g", "ir_i", ...) -> one label image per entry of images.
+    label_sets: Mapping[str, Sequence[np.ndarray]]
+    #: Labelled source-domain (rgb, ground truth) pairs trained on beside them (train/rehearsal.py).
+    rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()
+
+
+def finetune(model, data: FinetuneData, strategy: str, cfg: AdaptConfig, *, checkpoint_path: Path | None = None,
+             progress: bool = True, log=print, on_batch=None):
+    """Fine-tunes `model` in place for one strategy on `data`; returns it in eval mode.
+
+    The model keeps its class layout and input normalisation (models/registry.py).
     """
     from uda_ros.models.registry import input_norm_of
-    from uda_ros.train.trainer import train
+    from uda_ros.train.trainer import TrainCheckpoint, train
 
     # Fine-tune at the resolution the network was trained at, with its input normalisation.
-    dataset = strategy_dataset(images, labels, strategy, getattr(model, "input_size", None), input_norm_of(model),
-                               rehearsal)
+    dataset = strategy_dataset(list(data.images), data.label_sets, strategy, getattr(model, "input_size", None),
+                               input_norm_of(model), data.rehearsal)
     train(model, dataset, train_config(cfg, strategy), device=cfg.device, progress=progress,
-          checkpoint_path=checkpoint_path, log=log, on_batch=on_batch)
+          checkpoint=None if checkpoint_path is None else TrainCheckpoint(checkpoint_path), log=log, on_batch=on_batch)
     return model.eval()
 
 

@@ -23,7 +23,7 @@ from uda_ros.models.predictor import Predictor
 from uda_ros.models.registry import build_model
 from uda_ros.train.config import PretrainConfig
 from uda_ros.train.datasets import LabeledImages, bag_frames, labeled_arrays, resize_pair, sim_frames
-from uda_ros.train.trainer import TrainResult, train
+from uda_ros.train.trainer import TrainCheckpoint, TrainResult, train
 from uda_ros.train.transforms import train_transform
 
 
@@ -97,8 +97,8 @@ def pretrain(
         "bags": [str(b) for b in cfg.bags],
         "images": len(dataset),
     }
-    result = train(model, dataset, cfg.train, device=cfg.device, progress=progress, checkpoint_path=resume,
-                   model_name=cfg.model, meta={"data": data}, log=log)
+    result = train(model, dataset, cfg.train, device=cfg.device, progress=progress,
+                   checkpoint=TrainCheckpoint(resume, model_name=cfg.model, meta={"data": data}), log=log)
     log(f"training: {result.seconds:.0f} s, {result.images_per_s:.2f} images/s")
 
     predictor = Predictor(model, cfg.device)  # at model.input_size; scored at the frames' full resolution

@@ -16,9 +16,10 @@ import dataclasses
 import os
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -103,6 +104,17 @@ def _resume(model, optimizer, path: Path, model_name: str, cfg: TrainConfig, log
     return int(state["epoch"]), [float(x) for x in state.get("losses", [])]
 
 
+@dataclass(frozen=True)
+class TrainCheckpoint:
+    """Where train() writes the model, optimiser and epoch after every epoch (and resumes from)."""
+
+    path: str | os.PathLike
+    #: Default: `model.model_name` (set by build_model).
+    model_name: str | None = None
+    #: Recorded in the checkpoint beside the training state.
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+
 def train(
     model: nn.Module,
     dataset: Dataset,
@@ -110,32 +122,30 @@ def train(
     *,
     device: str | torch.device = "cpu",
     progress: bool = True,
-    checkpoint_path: str | os.PathLike | None = None,
-    model_name: str | None = None,
-    meta: dict | None = None,
+    checkpoint: TrainCheckpoint | None = None,
     log: Callable[[str], None] = print,
     on_batch: Callable[[int], None] | None = None,
 ) -> TrainResult:
     """Train `model` in place on `dataset` items (normalised image (3, H, W), int64 labels (H, W)).
 
-    With checkpoint_path, the model, optimiser and epoch are written there atomically after every
-    epoch, and a run finding a checkpoint with training state there resumes from it. model_name
-    defaults to `model.model_name` (set by build_model). on_batch(images) is called after every
-    optimiser step (progress of a caller that shows its own). The model is left in eval mode.
+    With checkpoint, the model, optimiser and epoch are written to checkpoint.path atomically after
+    every epoch, and a run finding a checkpoint with training state there resumes from it.
+    on_batch(images) is called after every optimiser step (progress of a caller that shows its own).
+    The model is left in eval mode.
     """
     if len(dataset) < 2:
         raise InputError(f"training needs at least 2 labelled images, got {len(dataset)}")
     device = torch.device(device)
-    model_name = model_name or getattr(model, "model_name", None)
-    if checkpoint_path is not None and model_name is None:
-        raise ValueError("checkpointing needs the model name (pass model_name)")
+    model_name = (checkpoint.model_name if checkpoint is not None else None) or getattr(model, "model_name", None)
+    if checkpoint is not None and model_name is None:
+        raise ValueError("checkpointing needs the model name (pass TrainCheckpoint.model_name)")
     model.to(device)
     if cfg.channels_last:
         model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     channels = num_outputs(model)
     criterion = loss_function(cfg.loss, ignore_index(channels))
-    path = Path(checkpoint_path) if checkpoint_path is not None else None
+    path = Path(checkpoint.path) if checkpoint is not None else None
     start_epoch, losses = _resume(model, optimizer, path, model_name, cfg, log) if path else (0, [])
 
     generator = torch.Generator()
@@ -189,7 +199,7 @@ def train(
                 model,
                 path,
                 model_name=model_name,
-                meta={**(meta or {}), "train": info},
+                meta={**checkpoint.meta, "train": info},
                 train_state={**info, "optimizer": optimizer.state_dict()},
             )
     model.eval()

@@ -22,7 +22,7 @@ import scannet_fixtures as fx  # noqa: E402
 
 from uda_ros.io.bag_reader import BagReader  # noqa: E402
 from uda_ros.io.bag_writer import BagWriter  # noqa: E402
-from uda_ros.io.scannet_convert import convert_exported, convert_sens  # noqa: E402
+from uda_ros.io.scannet_convert import ConvertOptions, convert_exported, convert_sens  # noqa: E402
 
 
 def timed(fn):
@@ -36,6 +36,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300, help="frames per run (default 300)")
     args = parser.parse_args()
     n = args.frames
+    quiet = ConvertOptions(progress=False)
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -46,12 +47,12 @@ def main() -> None:
         print(f"input: {n} frames, 1296x968 jpeg + 640x480 zlib depth + 1296x968 label png, "
               f"{sens.stat().st_size / n / 1e3:.0f} kB/frame in the .sens")
 
-        stats, dt = timed(lambda: convert_sens(sens, tmp / "bag", labels_zip=labels, label_map=tsv, progress=False))
+        stats, dt = timed(lambda: convert_sens(sens, tmp / "bag", labels_zip=labels, label_map=tsv, options=quiet))
         print(f"scannet2bag --sens (with labels) -> 320x240:   {stats.frames / dt:7.1f} frames/s  ({dt:.2f} s)")
 
         few = fx.make_scene(12, invalid_pose=(5,))
         exported = fx.write_exported(tmp / "exported", few)
-        stats_e, dt = timed(lambda: convert_exported(exported, tmp / "bag_exported", progress=False))
+        stats_e, dt = timed(lambda: convert_exported(exported, tmp / "bag_exported", options=quiet))
         print(f"scannet2bag --scannet-dir -> 320x240:         {stats_e.frames / dt:7.1f} frames/s  ({stats_e.frames} frames)")
 
         frames, dt = timed(lambda: list(BagReader(tmp / "bag")))

@@ -20,12 +20,14 @@ from uda_ros.cli import main as cli_main
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics
 from uda_ros.io.bag_reader import BagReader
-from uda_ros.io.scannet_convert import FRAME_PERIOD_NS, PROVENANCE_FILE, convert_exported, convert_sens
+from uda_ros.io.scannet_convert import (FRAME_PERIOD_NS, PROVENANCE_FILE, ConvertOptions, convert_exported,
+                                         convert_sens)
 from uda_ros.io.scannet_sens import SensReader
 
 OUT = (320, 240)
 UNKNOWN = (77, 9999)  # raw ids that are not in the label map
 LABEL_IDS = (0, 1, 2, 5, 21, *UNKNOWN)
+QUIET = ConvertOptions(progress=False)
 
 
 def nearest(src: np.ndarray, size=OUT) -> np.ndarray:
@@ -89,7 +91,7 @@ def test_sens_reader_header_and_frames(tmp_path, small_scene):
 def test_convert_sens_scannet_size(tmp_path, scene, inputs, caplog):
     sens, labels, tsv = inputs
     with caplog.at_level(logging.WARNING, logger="uda_ros.io.scannet_convert"):
-        stats = convert_sens(sens, tmp_path / "bag", labels_zip=labels, label_map=tsv, progress=False)
+        stats = convert_sens(sens, tmp_path / "bag", labels_zip=labels, label_map=tsv, options=QUIET)
     assert (stats.frames, stats.frames_with_pose) == (6, 5)
 
     frames = list(BagReader(tmp_path / "bag"))
@@ -120,7 +122,7 @@ def test_convert_sens_scannet_size(tmp_path, scene, inputs, caplog):
 
 def test_stamps_fall_back_to_frame_rate(tmp_path, small_scene):
     small_scene = fx.Scene(**{**small_scene.__dict__, "timestamps_us": [0, 0, 0, 0]})
-    convert_sens(fx.write_sens(tmp_path / "s.sens", small_scene), tmp_path / "bag", progress=False)
+    convert_sens(fx.write_sens(tmp_path / "s.sens", small_scene), tmp_path / "bag", options=QUIET)
     reader = BagReader(tmp_path / "bag")
     assert not reader.has_semantic_gt
     assert [f.stamp_ns for f in reader] == [i * FRAME_PERIOD_NS for i in range(4)]
@@ -128,7 +130,7 @@ def test_stamps_fall_back_to_frame_rate(tmp_path, small_scene):
 
 def test_png_colour_and_custom_size(tmp_path, small_scene):
     sens = fx.write_sens(tmp_path / "s.sens", small_scene, color_compression=1, depth_shift=500.0)
-    convert_sens(sens, tmp_path / "bag", size=(40, 30), progress=False)
+    convert_sens(sens, tmp_path / "bag", options=ConvertOptions(size=(40, 30), progress=False))
     f = next(iter(BagReader(tmp_path / "bag")))
     assert f.rgb.shape == (30, 40, 3)
     np.testing.assert_array_equal(f.rgb, cv2.resize(small_scene.colors[0], (40, 30), interpolation=cv2.INTER_AREA))
@@ -138,7 +140,7 @@ def test_png_colour_and_custom_size(tmp_path, small_scene):
 def test_convert_exported_nyu40_labels(tmp_path, small_scene):
     small = fx.Scene(**{**small_scene.__dict__, "poses": [p if i != 1 else np.full((4, 4), np.nan) for i, p in enumerate(small_scene.poses)]})
     root = fx.write_exported(tmp_path / "scene", small)
-    stats = convert_exported(root, tmp_path / "bag", progress=False)
+    stats = convert_exported(root, tmp_path / "bag", options=QUIET)
     assert (stats.frames, stats.frames_with_pose, stats.unknown_label_pixels) == (4, 3, 0)
     frames = list(BagReader(tmp_path / "bag"))
     assert [f.stamp_ns for f in frames] == [i * FRAME_PERIOD_NS for i in range(4)]
@@ -152,7 +154,7 @@ def test_convert_exported_with_label_map(tmp_path, small_scene, caplog):
     root = fx.write_exported(tmp_path / "scene", small_scene, labels_as_nyu40=None)  # raw ids on disk
     tsv = fx.write_label_tsv(tmp_path / "map.tsv")
     with caplog.at_level(logging.WARNING, logger="uda_ros.io.scannet_convert"):
-        stats = convert_exported(root, tmp_path / "bag", label_map=tsv, progress=False)
+        stats = convert_exported(root, tmp_path / "bag", label_map=tsv, options=QUIET)
     frames = list(BagReader(tmp_path / "bag"))
     np.testing.assert_array_equal(frames[2].semantic_gt, mapped(nearest(small_scene.labels[2])))
     assert stats.unknown_label_pixels == sum(int(np.isin(nearest(lab), UNKNOWN).sum()) for lab in small_scene.labels)
@@ -161,7 +163,7 @@ def test_convert_exported_with_label_map(tmp_path, small_scene, caplog):
 
 def test_exported_raw_ids_without_label_map_are_unknown(tmp_path, small_scene):
     root = fx.write_exported(tmp_path / "scene", small_scene, labels_as_nyu40=None)
-    stats = convert_exported(root, tmp_path / "bag", progress=False)
+    stats = convert_exported(root, tmp_path / "bag", options=QUIET)
     assert {1163, 77, 9999} & set(stats.unknown_label_ids)  # > 40: not NYU40 ids
     assert max(f.semantic_gt.max() for f in BagReader(tmp_path / "bag")) <= 40
 
@@ -171,7 +173,8 @@ def test_every_keeps_every_nth_frame_and_records_it(tmp_path, scene):
     tsv = fx.write_label_tsv(tmp_path / "map.tsv")
     # Only the kept frames need a label image.
     labels = fx.write_label_zip(tmp_path / "labels.zip", scene.labels, skip=(1, 3, 5))
-    stats = convert_sens(sens, tmp_path / "bag", labels_zip=labels, label_map=tsv, every=2, progress=False)
+    stats = convert_sens(sens, tmp_path / "bag", labels_zip=labels, label_map=tsv,
+                         options=ConvertOptions(every=2, progress=False))
     assert (stats.frames, stats.frames_with_pose) == (3, 2)  # frame 2 has no pose
     frames = list(BagReader(tmp_path / "bag"))
     assert [f.stamp_ns for f in frames] == [scene.timestamps_us[i] * 1000 for i in (0, 2, 4)]
@@ -180,9 +183,9 @@ def test_every_keeps_every_nth_frame_and_records_it(tmp_path, scene):
     custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["custom_data"]
     assert custom == {"uda_ros.scannet.source": "scene.sens", "uda_ros.scannet.every": "2"}
     root = fx.write_exported(tmp_path / "exported", scene)
-    assert convert_exported(root, tmp_path / "bag2", every=4, progress=False).frames == 2  # frames 0, 4
+    assert convert_exported(root, tmp_path / "bag2", options=ConvertOptions(every=4, progress=False)).frames == 2  # 0, 4
     with pytest.raises(InputError, match="--every must be >= 1"):
-        convert_sens(sens, tmp_path / "bag3", every=0, progress=False)
+        convert_sens(sens, tmp_path / "bag3", options=ConvertOptions(every=0, progress=False))
 
 
 def test_keep_current_reuses_a_bag_only_while_its_sources_and_settings_are_unchanged(tmp_path, small_scene):
@@ -192,7 +195,8 @@ def test_keep_current_reuses_a_bag_only_while_its_sources_and_settings_are_uncha
     bag = tmp_path / "bag"
 
     def convert(**kw):
-        return convert_sens(sens, bag, labels_zip=labels, label_map=tsv, keep_current=True, progress=False, **kw)
+        return convert_sens(sens, bag, labels_zip=labels, label_map=tsv,
+                            options=ConvertOptions(keep_current=True, progress=False, **kw))
 
     def written():
         return (bag / PROVENANCE_FILE).stat().st_mtime_ns
@@ -205,15 +209,16 @@ def test_keep_current_reuses_a_bag_only_while_its_sources_and_settings_are_uncha
     assert convert(every=2).kept
     os.utime(labels, ns=(first, first + 10**9))  # a source touched (e.g. downloaded again)
     assert not convert(every=2).kept
-    assert not convert_sens(sens, bag, labels_zip=labels, label_map=tsv, every=2, progress=False).kept  # no keep_current
+    no_keep = ConvertOptions(every=2, progress=False)
+    assert not convert_sens(sens, bag, labels_zip=labels, label_map=tsv, options=no_keep).kept
     (bag / PROVENANCE_FILE).write_text("{")
     assert not convert(every=2).kept
 
     root = fx.write_exported(tmp_path / "scene", small_scene)
-    assert not convert_exported(root, tmp_path / "ebag", keep_current=True, progress=False).kept
-    assert convert_exported(root, tmp_path / "ebag", keep_current=True, progress=False).kept
+    assert not convert_exported(root, tmp_path / "ebag", options=ConvertOptions(keep_current=True, progress=False)).kept
+    assert convert_exported(root, tmp_path / "ebag", options=ConvertOptions(keep_current=True, progress=False)).kept
     cv2.imwrite(str(root / "depth" / "1.png"), small_scene.depths[2])  # one file of the folder changed
-    assert not convert_exported(root, tmp_path / "ebag", keep_current=True, progress=False).kept
+    assert not convert_exported(root, tmp_path / "ebag", options=ConvertOptions(keep_current=True, progress=False)).kept
 
 
 # --- bad input ------------------------------------------------------------------------------------
@@ -247,7 +252,7 @@ def test_bad_sens(tmp_path, small_scene, damage, message):
     sens = fx.write_sens(tmp_path / "s.sens", small_scene)
     damage(sens)
     with pytest.raises(InputError, match=f"s.sens.*{message}"):
-        convert_sens(sens, tmp_path / "bag", progress=False)
+        convert_sens(sens, tmp_path / "bag", options=QUIET)
     assert_no_output(tmp_path)
 
 
@@ -259,7 +264,7 @@ def test_corrupt_depth_stream(tmp_path, small_scene):
     start = data.index(frame.depth_data)
     sens.write_bytes(data[:start] + bytes(len(frame.depth_data)) + data[start + len(frame.depth_data):])
     with pytest.raises(InputError, match="s.sens: frame 0: corrupt zlib depth"):
-        convert_sens(sens, tmp_path / "bag", progress=False)
+        convert_sens(sens, tmp_path / "bag", options=QUIET)
     assert_no_output(tmp_path)
 
 
@@ -268,43 +273,43 @@ def test_bad_labels(tmp_path, small_scene):
     tsv = fx.write_label_tsv(tmp_path / "map.tsv")
     partial = fx.write_label_zip(tmp_path / "partial.zip", small_scene.labels, skip=(2,))
     with pytest.raises(InputError, match="partial.zip.*label-filt/2.png"):
-        convert_sens(sens, tmp_path / "bag", labels_zip=partial, label_map=tsv, progress=False)
+        convert_sens(sens, tmp_path / "bag", labels_zip=partial, label_map=tsv, options=QUIET)
     not_zip = tmp_path / "not.zip"
     not_zip.write_bytes(b"hello")
     with pytest.raises(InputError, match="not.zip.*zip"):
-        convert_sens(sens, tmp_path / "bag", labels_zip=not_zip, label_map=tsv, progress=False)
+        convert_sens(sens, tmp_path / "bag", labels_zip=not_zip, label_map=tsv, options=QUIET)
     full = fx.write_label_zip(tmp_path / "full.zip", small_scene.labels)
     with pytest.raises(InputError, match="missing.tsv"):
-        convert_sens(sens, tmp_path / "bag", labels_zip=full, label_map=tmp_path / "missing.tsv", progress=False)
+        convert_sens(sens, tmp_path / "bag", labels_zip=full, label_map=tmp_path / "missing.tsv", options=QUIET)
     bad_tsv = tmp_path / "bad.tsv"
     bad_tsv.write_text("id\tcategory\n1\twall\n")
     with pytest.raises(InputError, match="bad.tsv.*nyu40id"):
-        convert_sens(sens, tmp_path / "bag", labels_zip=full, label_map=bad_tsv, progress=False)
+        convert_sens(sens, tmp_path / "bag", labels_zip=full, label_map=bad_tsv, options=QUIET)
     with pytest.raises(InputError, match="--label-map"):
-        convert_sens(sens, tmp_path / "bag", labels_zip=full, progress=False)
+        convert_sens(sens, tmp_path / "bag", labels_zip=full, options=QUIET)
     with zipfile.ZipFile(tmp_path / "junk.zip", "w") as zf:
         for i in range(4):
             zf.writestr(f"label-filt/{i}.png", b"not a png")
     with pytest.raises(InputError, match="junk.zip: label-filt/0.png"):
-        convert_sens(sens, tmp_path / "bag", labels_zip=tmp_path / "junk.zip", label_map=tsv, progress=False)
+        convert_sens(sens, tmp_path / "bag", labels_zip=tmp_path / "junk.zip", label_map=tsv, options=QUIET)
     assert_no_output(tmp_path)
 
 
 def test_bad_exported_folder(tmp_path, small_scene):
     with pytest.raises(InputError, match="nowhere"):
-        convert_exported(tmp_path / "nowhere", tmp_path / "bag", progress=False)
+        convert_exported(tmp_path / "nowhere", tmp_path / "bag", options=QUIET)
     root = fx.write_exported(tmp_path / "scene", small_scene)
     (root / "depth" / "2.png").unlink()
     with pytest.raises(InputError, match="depth/2.png: missing"):
-        convert_exported(root, tmp_path / "bag", progress=False)
+        convert_exported(root, tmp_path / "bag", options=QUIET)
     root = fx.write_exported(tmp_path / "scene2", small_scene)
     (root / "pose" / "1.txt").write_text("1 2 3\n")
     with pytest.raises(InputError, match="pose/1.txt"):
-        convert_exported(root, tmp_path / "bag", progress=False)
+        convert_exported(root, tmp_path / "bag", options=QUIET)
     root = fx.write_exported(tmp_path / "scene3", small_scene)
     cv2.imwrite(str(root / "depth" / "3.png"), np.zeros((30, 40), np.uint16))
     with pytest.raises(InputError, match="depth/3.png.*size"):
-        convert_exported(root, tmp_path / "bag", progress=False)
+        convert_exported(root, tmp_path / "bag", options=QUIET)
     assert_no_output(tmp_path)
 
 

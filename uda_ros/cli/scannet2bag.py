@@ -12,7 +12,7 @@ import argparse
 
 from uda_ros.cli.argtypes import parse_size, positive_int
 from uda_ros.errors import InputError
-from uda_ros.io.scannet_convert import convert_exported, convert_sens
+from uda_ros.io.scannet_convert import ConvertOptions, convert_exported, convert_sens
 
 HELP = "convert a ScanNet scene (.sens + 2D labels, or an exported scene folder) into a sensor bag"
 
@@ -52,16 +52,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    options = ConvertOptions(size=args.size, every=args.every, keep_current=args.keep_current, force=args.force)
     if args.sens is not None:
-        stats = convert_sens(
-            args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, size=args.size,
-            every=args.every, keep_current=args.keep_current, force=args.force,
-        )
+        stats = convert_sens(args.sens, args.out, labels_zip=args.labels, label_map=args.label_map, options=options)
     else:
         if args.labels is not None:
             raise InputError("--labels is for --sens; an exported scene keeps its labels in label-filt/")
-        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, size=args.size,
-                                 every=args.every, keep_current=args.keep_current, force=args.force)
+        stats = convert_exported(args.scannet_dir, args.out, label_map=args.label_map, options=options)
     kept = ", kept: converted before from the same sources" if stats.kept else ""
     print(f"{args.out}: {stats.frames} frames ({stats.frames_with_pose} with a pose), {args.size[0]}x{args.size[1]}, "
           f"every {args.every}{kept}")

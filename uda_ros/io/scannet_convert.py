@@ -337,35 +337,55 @@ def _check_every(every: int) -> None:
         raise InputError(f"--every must be >= 1, got {every}")
 
 
-def _write(
-    frames: Iterator[_RawFrame],
-    total: int,
-    intrinsics: CameraIntrinsics,
-    depth_shift: float,
-    mapper: LabelMapper | None,
-    out: Path,
-    size: tuple[int, int],
-    progress: bool,
-    provenance: dict,
-    source: Path,
-    force: bool,
-) -> ConversionStats:
+@dataclass(frozen=True)
+class ConvertOptions:
+    """How a scene becomes a bag, whichever its source."""
+
+    #: Output (width, height).
+    size: tuple[int, int] = DEFAULT_SIZE
+    #: Frames 0, every, 2 every, ... are converted.
+    every: int = 1
+    #: Leave a bag converted from unchanged sources with the same settings as it is (stats.kept).
+    keep_current: bool = False
+    #: A tqdm bar when stderr is a terminal.
+    progress: bool = True
+    #: Replace whatever is at `out` (default: only a bag this project wrote; uda_ros.io.outputs).
+    force: bool = False
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """A scene's frames as they are read, and what writing them needs."""
+
+    frames: Iterator[_RawFrame]
+    total: int
+    intrinsics: CameraIntrinsics
+    #: Raw depth units per metre.
+    depth_shift: float
+    mapper: LabelMapper | None
+    source: Path
+
+
+def _write(scene: _Scene, out: Path, options: ConvertOptions, provenance: dict) -> ConversionStats:
     """The bag and its PROVENANCE_FILE, which appear at `out` together, or not at all."""
+    size, mapper = options.size, scene.mapper
     w, h = size
     with_pose = 0
-    custom_data = {"uda_ros.scannet.source": source.name, "uda_ros.scannet.every": str(provenance["every"])}
-    with atomic_path(out, owned=outputs.owned_by(outputs.BAG, force)) as tmp:
+    custom_data = {"uda_ros.scannet.source": scene.source.name, "uda_ros.scannet.every": str(provenance["every"])}
+    with atomic_path(out, owned=outputs.owned_by(outputs.BAG, options.force)) as tmp:
         with BagWriter(tmp, custom_data=custom_data) as writer:
-            for raw in tqdm(frames, total=total, unit="frame", desc="scannet2bag", disable=None if progress else True):
+            bar = tqdm(scene.frames, total=scene.total, unit="frame", desc="scannet2bag",
+                       disable=None if options.progress else True)
+            for raw in bar:
                 rgb = raw.rgb if raw.rgb.shape[:2] == (h, w) else cv2.resize(raw.rgb, size, interpolation=cv2.INTER_AREA)
                 # INTER_NEAREST_EXACT samples the source pixel under each output pixel centre, the same
                 # pixel-centre convention CameraIntrinsics.scaled uses; INTER_NEAREST is shifted by half a pixel.
                 depth = cv2.resize(raw.depth, size, interpolation=cv2.INTER_NEAREST_EXACT).astype(np.float32)
-                depth *= np.float32(1.0 / depth_shift)
+                depth *= np.float32(1.0 / scene.depth_shift)
                 semantic = None
                 if raw.labels is not None and mapper is not None:
                     semantic = mapper(cv2.resize(raw.labels, size, interpolation=cv2.INTER_NEAREST_EXACT))
-                writer.write_frame(Frame(raw.stamp_ns, rgb, depth, intrinsics, raw.pose, semantic))
+                writer.write_frame(Frame(raw.stamp_ns, rgb, depth, scene.intrinsics, raw.pose, semantic))
                 with_pose += raw.pose is not None
             frames_written = writer.frames_written
         stats = ConversionStats(
@@ -385,33 +405,27 @@ def convert_sens(
     *,
     labels_zip: str | os.PathLike | None = None,
     label_map: str | os.PathLike | None = None,
-    size: tuple[int, int] = DEFAULT_SIZE,
-    every: int = 1,
-    keep_current: bool = False,
-    progress: bool = True,
-    force: bool = False,
+    options: ConvertOptions = ConvertOptions(),
 ) -> ConversionStats:
     """.sens (+ optional 2D label zip and its label-map tsv) -> rosbag2 directory `out`, atomically.
 
-    Frames 0, every, 2 every, ... are converted. Stamps are the .sens colour timestamps
-    (microseconds) when all are non-zero and increasing, else frame_index x 1/30 s. keep_current
-    leaves a bag converted from unchanged sources with the same settings as it is (stats.kept).
-    progress shows a tqdm bar when stderr is a terminal. `out` is refused
-    before any work when it is an input or holds something else than a bag this project wrote
-    (unless force; uda_ros.io.outputs).
+    Stamps are the .sens colour timestamps (microseconds) when all are non-zero and increasing, else
+    frame_index x 1/30 s. `out` is refused before any work when it is an input or holds something else
+    than a bag this project wrote (unless options.force; uda_ros.io.outputs).
     """
-    outputs.check_out(out, outputs.BAG, inputs=(sens_path, labels_zip, label_map), force=force)
+    outputs.check_out(out, outputs.BAG, inputs=(sens_path, labels_zip, label_map), force=options.force)
     if (labels_zip is None) != (label_map is None):
         raise InputError(
             "--labels and --label-map go together: the zip holds raw ScanNet ids that the tsv maps to NYU40"
         )
+    every, size = options.every, options.size
     _check_every(every)
     sens = SensReader(sens_path)
     hdr = sens.header
     if hdr.num_frames == 0:
         raise InputError(f"{sens.path}: the .sens file has no frames")
     provenance = _provenance({"sens": sens_path, "labels": labels_zip, "label_map": label_map}, every, size)
-    if keep_current and (kept := _current(Path(out), provenance)):
+    if options.keep_current and (kept := _current(Path(out), provenance)):
         return kept
     mapper = LabelMapper.from_tsv(label_map) if label_map is not None else None
     labels = _LabelZip(labels_zip, hdr.num_frames, every) if labels_zip is not None else None
@@ -420,8 +434,8 @@ def convert_sens(
     reduce = _jpeg_reduction((hdr.color_width, hdr.color_height), size)
     frames = _sens_frames(sens, labels, reduce, every)
     total = len(range(0, hdr.num_frames, every))
-    stats = _write(frames, total, intrinsics, hdr.depth_shift, mapper, Path(out), size, progress, provenance, sens.path,
-                   force)
+    scene = _Scene(frames, total, intrinsics, hdr.depth_shift, mapper, sens.path)
+    stats = _write(scene, Path(out), options, provenance)
     if mapper:
         mapper.report(labels.path)
     return stats
@@ -432,20 +446,17 @@ def convert_exported(
     out: str | os.PathLike,
     *,
     label_map: str | os.PathLike | None = None,
-    size: tuple[int, int] = DEFAULT_SIZE,
-    every: int = 1,
-    keep_current: bool = False,
-    progress: bool = True,
-    force: bool = False,
+    options: ConvertOptions = ConvertOptions(),
 ) -> ConversionStats:
     """Exported ScanNet scene folder -> rosbag2 directory `out`, atomically.
 
     label-filt/ (optional) holds NYU40 ids unless a label-map tsv is given, in which case it holds raw
     ScanNet ids mapped through the tsv. Every `every`-th exported frame (in index order) is converted.
-    Stamps are frame_index x 1/30 s (the export keeps none). keep_current and `out` as for convert_sens.
+    Stamps are frame_index x 1/30 s (the export keeps none). `out` as for convert_sens.
     """
+    every, size = options.every, options.size
     _check_every(every)
-    outputs.check_out(out, outputs.BAG, inputs=(scene_dir, label_map), force=force)
+    outputs.check_out(out, outputs.BAG, inputs=(scene_dir, label_map), force=options.force)
     root = Path(scene_dir)
     if not root.is_dir():
         raise InputError(f"{root}: no such scene directory")
@@ -453,7 +464,7 @@ def convert_exported(
         if not (root / sub).is_dir():
             raise InputError(f"{root}: no {sub}/ folder (expected an exported ScanNet scene)")
     provenance = _provenance({"scene": root, "label_map": label_map}, every, size)
-    if keep_current and (kept := _current(Path(out), provenance)):
+    if options.keep_current and (kept := _current(Path(out), provenance)):
         return kept
     indices = sorted(int(p.stem) for p in (root / "color").glob("*.jpg") if p.stem.isdigit())[::every]
     if not indices:
@@ -476,8 +487,8 @@ def convert_exported(
     reduce = _jpeg_reduction(color_size, size)
     mapper = (LabelMapper.from_tsv(label_map) if label_map is not None else LabelMapper.nyu40()) if has_labels else None
     frames = _exported_frames(root, indices, has_labels, color_size, depth0.shape, reduce)
-    stats = _write(frames, len(indices), intrinsics, EXPORTED_DEPTH_SHIFT, mapper, Path(out), size, progress,
-                   provenance, root, force)
+    scene = _Scene(frames, len(indices), intrinsics, EXPORTED_DEPTH_SHIFT, mapper, root)
+    stats = _write(scene, Path(out), options, provenance)
     if mapper:
         mapper.report(root / "label-filt")
     return stats

@@ -161,7 +161,19 @@ def night_stand(rng, scale: Proportions) -> Furniture:
                      [(-w / 2 + 0.03, -d / 2 + 0.03, w / 2 - 0.03, d / 2 - 0.03, h)])
 
 
-def _drawer_unit(rng, cls: int, kind: str, w, d, h, cols, rows, plinth=0.08, handles="bar") -> Furniture:
+@dataclass(frozen=True)
+class _Fronts:
+    """The front of a drawer unit: a grid of drawers or doors on a plinth."""
+
+    cols: int
+    rows: int
+    plinth: float = 0.08
+    #: "bar": a horizontal handle per drawer; "vertical": door bars next to the seam between the columns.
+    handles: str = "bar"
+
+
+def _drawer_unit(cls: int, kind: str, w, d, h, fronts: _Fronts) -> Furniture:
+    cols, rows, plinth = fronts.cols, fronts.rows, fronts.plinth
     parts: list[Part] = [box(w, d, h - plinth, 0, 0, plinth, "body"),
                          box(w - 0.06, d - 0.05, plinth, 0, -0.02, 0.0, "leg"),
                          front(w - 0.01, h - plinth - 0.01, d / 2, plinth + 0.005, panels=(cols, rows))]
@@ -170,7 +182,7 @@ def _drawer_unit(rng, cls: int, kind: str, w, d, h, cols, rows, plinth=0.08, han
     for r in range(rows):
         for c in range(cols):
             cx = -w / 2 + fw * (c + 0.5)
-            if handles == "vertical":  # doors: vertical bars next to the seam between the columns
+            if fronts.handles == "vertical":
                 cx = -w / 2 + fw * (c + (0.85 if c % 2 == 0 else 0.15))
                 parts.append(box(0.02, 0.025, min(0.3, fh * 0.3), cx, d / 2 + 0.024, plinth + fh * (r + 0.45),
                                  "handle"))
@@ -183,25 +195,27 @@ def _drawer_unit(rng, cls: int, kind: str, w, d, h, cols, rows, plinth=0.08, han
 
 def dresser(rng, scale: Proportions) -> Furniture:
     w, d, h = uniform(rng, 0.9, 1.4) * scale.width, uniform(rng, 0.45, 0.5), uniform(rng, 0.8, 1.0) * scale.tall
-    return _drawer_unit(rng, NYU40_ID["dresser"], "dresser", w, d, h, int(rng.integers(1, 3)), int(rng.integers(3, 5)))
+    return _drawer_unit(NYU40_ID["dresser"], "dresser", w, d, h,
+                        _Fronts(int(rng.integers(1, 3)), int(rng.integers(3, 5))))
 
 
 def wardrobe(rng, scale: Proportions, ceiling: float) -> Furniture:
     w, d = uniform(rng, 0.8, 1.2) * scale.width, uniform(rng, 0.55, 0.6)
     h = min(uniform(rng, 1.8, 2.05) * scale.tall, ceiling - 0.15)
-    return _drawer_unit(rng, NYU40_ID["cabinet"], "wardrobe", w, d, h, 2, 1, handles="vertical")
+    return _drawer_unit(NYU40_ID["cabinet"], "wardrobe", w, d, h, _Fronts(2, 1, handles="vertical"))
 
 
 def filing_cabinet(rng, scale: Proportions) -> Furniture:
     w, d, h = uniform(rng, 0.4, 0.5), uniform(rng, 0.5, 0.6), uniform(rng, 0.7, 1.3) * scale.tall
-    return _drawer_unit(rng, NYU40_ID["cabinet"], "filing cabinet", w, d, h, 1, int(rng.integers(2, 5)), plinth=0.03)
+    return _drawer_unit(NYU40_ID["cabinet"], "filing cabinet", w, d, h,
+                        _Fronts(1, int(rng.integers(2, 5)), plinth=0.03))
 
 
 def low_cabinet(rng, scale: Proportions) -> Furniture:
     """TV stand / sideboard."""
     w, d, h = uniform(rng, 1.1, 1.8) * scale.width, uniform(rng, 0.38, 0.45), uniform(rng, 0.45, 0.6) * scale.tall
-    return _drawer_unit(rng, NYU40_ID["cabinet"], "sideboard", w, d, h, int(rng.integers(2, 4)), 1, plinth=0.05,
-                        handles="vertical")
+    return _drawer_unit(NYU40_ID["cabinet"], "sideboard", w, d, h,
+                        _Fronts(int(rng.integers(2, 4)), 1, plinth=0.05, handles="vertical"))
 
 
 def fridge(rng, scale: Proportions, ceiling: float) -> Furniture:
@@ -357,8 +371,8 @@ def bathtub(rng, scale: Proportions) -> Furniture:
 def vanity(rng, scale: Proportions) -> Furniture:
     """Bathroom vanity: a cabinet, a counter top and a sink on it."""
     w, d, h = uniform(rng, 0.6, 1.1) * scale.width, uniform(rng, 0.45, 0.55), uniform(rng, 0.78, 0.86) * scale.table
-    cab = _drawer_unit(rng, NYU40_ID["cabinet"], "vanity cabinet", w, d, h - 0.04, int(rng.integers(1, 3)), 1,
-                       handles="vertical", plinth=0.06)
+    cab = _drawer_unit(NYU40_ID["cabinet"], "vanity cabinet", w, d, h - 0.04,
+                       _Fronts(int(rng.integers(1, 3)), 1, handles="vertical", plinth=0.06))
     counter = SceneObject(NYU40_ID["counter"], "counter", [box(w + 0.02, d + 0.04, 0.04, 0, 0.01, h - 0.04, "top")])
     sink = _sink(rng, 0.0, 0.0, h, min(0.5, w - 0.1), d - 0.1)
     return Furniture(cab.objects + [counter, sink], w + 0.02, d + 0.05, h + 0.25)
@@ -379,8 +393,8 @@ def kitchen_run(rng, scale: Proportions, length: float, with_sink: bool) -> Furn
     objs: list[SceneObject] = []
     for k in range(n):
         drawers = rng.random() < 0.3
-        unit = _drawer_unit(rng, NYU40_ID["cabinet"], "base cabinet", uw - 0.004, d - 0.02, h - 0.04, 1,
-                            3 if drawers else 1, plinth=0.1, handles="bar")
+        unit = _drawer_unit(NYU40_ID["cabinet"], "base cabinet", uw - 0.004, d - 0.02, h - 0.04,
+                            _Fronts(1, 3 if drawers else 1, plinth=0.1, handles="bar"))
         objs += [o.placed(-length / 2 + uw * (k + 0.5), -0.01, 0.0) for o in unit.objects]
     objs.append(SceneObject(NYU40_ID["counter"], "counter",
                             [box(length + 0.02, d + 0.03, 0.04, 0, 0.01, h - 0.04, "top")]))

@@ -91,6 +91,20 @@ class _Regions:
     links: np.ndarray  # (E, 2) region pairs that a box mask may cross (attached and convex)
 
 
+@dataclass(frozen=True)
+class _Cues:
+    """The per-pixel cues of one frame that regions grow and link by."""
+
+    #: (H, W, 3) CIE Lab colour, blurred.
+    color: np.ndarray
+    #: (H, W, 3) unit normals, 0 where normal_ok is False (no depth, or next to an occlusion edge).
+    normals: np.ndarray
+    normal_ok: np.ndarray
+    #: (H, W) smoothed inverse depth, and its depth, 0 where invalid.
+    inv_depth: np.ndarray
+    depth: np.ndarray
+
+
 class GeometricSegmenter:
     """Class-agnostic promptable segmenter from depth discontinuities, creases and colour edges."""
 
@@ -314,6 +328,8 @@ def _oversegment(
     wall_h |= textured[:, 1:] != textured[:, :-1]
     wall_v |= textured[1:, :] != textured[:-1, :]
 
+    cues = _Cues(color=lab_img, normals=n, normal_ok=n_ok, inv_depth=q, depth=zs)
+
     # --- seeds: pixels touching no cut at all, connected; the rest is grown from them.
     cut_h = wall_h | crease_h | edges[:, 1:] | edges[:, :-1]
     cut_v = wall_v | crease_v | edges[1:, :] | edges[:-1, :]
@@ -332,8 +348,8 @@ def _oversegment(
     # --- growing: first within the cuts, then across creases and colour edges (never occlusions).
     # A pattern's pixels are far from its mean colour: inside textured zones colour does not limit growth.
     limit = np.where(textured, np.inf, cfg.merge_color).ravel()
-    lab = _grow(lab, lab_img, n, n_ok, q, cut_h, cut_v, cfg, color_limit=limit)
-    lab = _grow(lab, lab_img, n, n_ok, q, wall_h, wall_v, cfg, color_limit=limit)
+    lab = _grow(lab, cues, cut_h, cut_v, cfg, color_limit=limit)
+    lab = _grow(lab, cues, wall_h, wall_v, cfg, color_limit=limit)
 
     # --- leftovers form their own regions (colour edges and occlusion edges still separate them).
     left = lab == 0
@@ -342,14 +358,14 @@ def _oversegment(
         extra[extra > 0] += int(lab.max())
         lab = np.where(left, extra, lab)
         if (lab == 0).any():  # Canny pixels nobody took: join any neighbour across no occlusion edge
-            lab = _grow(lab, lab_img, n, n_ok, q, wall_h, wall_v, cfg, color_limit=np.inf)
+            lab = _grow(lab, cues, wall_h, wall_v, cfg, color_limit=np.inf)
         if (lab == 0).any():
             singles = _components(np.zeros_like(wall_h), np.zeros_like(wall_v), lab == 0)
             singles[singles > 0] += int(lab.max())
             lab = np.where(lab == 0, singles, lab)
     lab, count = _relabel(lab)
     area = np.bincount(lab.ravel(), minlength=count + 1)
-    links = _region_links(lab, count, zs, valid, n, n_ok, intr, jump_h, jump_v, cfg)
+    links = _region_links(lab, count, cues, intr, jump_h, jump_v, cfg)
     return _Regions(labels=lab, count=count, area=area, links=links)
 
 
@@ -373,10 +389,7 @@ def _texture_zones(edges: np.ndarray, cfg: GeometricConfig) -> np.ndarray:
 
 def _grow(
     lab: np.ndarray,
-    color: np.ndarray,
-    n: np.ndarray,
-    n_ok: np.ndarray,
-    q: np.ndarray,
+    cues: _Cues,
     wall_h: np.ndarray,
     wall_v: np.ndarray,
     cfg: GeometricConfig,
@@ -396,10 +409,10 @@ def _grow(
     count = int(flat.max())
     if count == 0:
         return lab.copy()
-    col = color.reshape(-1, 3)
-    nor = n.reshape(-1, 3)
-    nok = n_ok.ravel()
-    qq = q.ravel()
+    col = cues.color.reshape(-1, 3)
+    nor = cues.normals.reshape(-1, 3)
+    nok = cues.normal_ok.ravel()
+    qq = cues.inv_depth.ravel()
     cnt = np.bincount(flat, minlength=count + 1).astype(np.float64)
     mean = np.stack([np.bincount(flat, weights=col[:, c], minlength=count + 1) for c in range(3)], 1)
     mean /= np.maximum(cnt, 1)[:, None]
@@ -463,16 +476,14 @@ def _neighbours(h: int, w: int, wall_h: np.ndarray, wall_v: np.ndarray) -> list[
 def _region_links(
     lab: np.ndarray,
     count: int,
-    z: np.ndarray,
-    valid: np.ndarray,
-    n: np.ndarray,
-    n_ok: np.ndarray,
+    cues: _Cues,
     intr: CameraIntrinsics,
     jump_h: np.ndarray,
     jump_v: np.ndarray,
     cfg: GeometricConfig,
 ) -> np.ndarray:
     """Region pairs a box mask may cross: mostly attached (no occlusion edge) and convex."""
+    z, n, n_ok = cues.depth, cues.normals, cues.normal_ok
     m = count + 1
     a = np.concatenate([lab[:, :-1].ravel(), lab[:-1, :].ravel()])
     b = np.concatenate([lab[:, 1:].ravel(), lab[1:, :].ravel()])

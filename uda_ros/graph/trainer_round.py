@@ -296,11 +296,11 @@ class RoundReport:
 
 @dataclass(frozen=True)
 class RoundScoring:
-    """What each round's entry of "rounds" scores every model on besides its report's test frames.
+    """What a round's models are scored on for its entry of "rounds".
 
-    The test frames of the rooms seen so far and not yet entered (sequence.rooms), and source_frames.
-    With test_bag, every round is scored on that bag read from disk (its rooms from its sim.json)
-    instead of the test frames received so far.
+    The test frames, grouped into the rooms seen so far and those not yet entered (sequence.rooms), and
+    source_frames (the source domain). With test_bag, every round is scored on that bag read from disk
+    (its rooms from its sim.json) instead of the test frames received so far.
     """
 
     sequence: SequenceInfo = SequenceInfo()

@@ -4,22 +4,40 @@
 # Topic names are the contract defaults; remap them (--ros-args -r) or set the *_topic parameters.
 
 segmentation_node:
+# Colour -> Y* on /uda/labels/prediction, the weights hot-swapped from the trainer's checkpoints.
   ros__parameters:
-    model: ""                      # source checkpoint; "" = the committed default model (or the paper's, docs/ADAPTATION.md)
-    device: cpu
-    color_transport: raw           # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    prediction_topic: /uda/labels/prediction
-    model_update_topic: /uda/model/update
-    model_chunks_topic: /uda/model/update/chunks  # the checkpoints' bytes, from a trainer on another host
-    model_transfer_max_mb: 1024.0
-    model_transfer_timeout_s: 30.0  # a transfer silent this long is dropped; the current model stays
-    torch_threads: 0
+    # subscription queue depth
     qos_depth: 10
-    qos_reliability: reliable      # best_effort for camera drivers that publish best effort
+    # reliable or best_effort (for camera drivers that publish best effort)
+    qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
-    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
+    color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # source checkpoint to start with (empty: the committed default model, or the paper's: docs/ADAPTATION.md)
+    model: ''
+    # run directory (progress in RUN_DIR/status); uda-ros graph sets it
+    run_dir: runs/graph
+    # torch device: cpu or cuda
+    device: cpu
+    # mono8 NYU40 prediction, same header as the colour image
+    prediction_topic: /uda/labels/prediction
+    # std_msgs/String checkpoint paths to hot-swap
+    model_update_topic: /uda/model/update
+    # the checkpoints' bytes in chunks (std_msgs/UInt8MultiArray), from a trainer on another host
+    model_chunks_topic: /uda/model/update/chunks
+    # largest checkpoint accepted over model_chunks_topic (MiB)
+    model_transfer_max_mb: 1024.0
+    # a checkpoint transfer that gets no chunk for this long is dropped (the current model stays)
+    model_transfer_timeout_s: 30.0
+    # torch intra-op threads (0: torch's default)
+    torch_threads: 0
+    # also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed
+    color_labels: true
 
 mapping_node:
   ros__parameters:

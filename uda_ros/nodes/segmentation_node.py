@@ -13,25 +13,21 @@ transfer that is corrupt or stops halfway is logged and dropped, and the current
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from rclpy.node import Node
 
-from uda_ros.constants import TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_PREDICTION
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_MODEL_CHUNKS
 from uda_ros.graph.keep_latest import KeepLatest
+from uda_ros.graph.params.segmentation import SegmentationParams
 from uda_ros.graph.transfer import Assembler, ChunkHeader, file_sha256, save
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes.messages import (CHUNK, LabelPublisher, chunk_qos, decode, decode_chunk, ros_type, state_qos,
-                                    stream_qos)
-from uda_ros.nodes.parameters import color_input, declare, set_torch_threads
-from uda_ros.nodes.runtime import WarnOnce, guarded, report_progress, run
-from uda_ros.pipeline.config import AdaptConfig
+from uda_ros.nodes.messages import CHUNK, LabelPublisher, chunk_qos, decode, decode_chunk, state_qos
+from uda_ros.nodes.node_base import UdaNode
+from uda_ros.nodes.parameters import set_torch_threads
+from uda_ros.nodes.runtime import guarded, report_progress, run
 
 
 @dataclass
@@ -43,69 +39,43 @@ class _Update:
     data: bytearray | None = None
 
 
-class SegmentationNode(Node):
+class SegmentationNode(UdaNode[SegmentationParams]):
     def __init__(self) -> None:
-        super().__init__("segmentation_node")
-        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
-        model = p("model", "", "source checkpoint to start with (empty: the committed default model)")
-        run_dir = Path(p("run_dir", "runs/graph", "run directory (progress in RUN_DIR/status)"))
-        device = p("device", AdaptConfig.device, "torch device: cpu or cuda")
-        transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
-        color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic (rgb8 or bgr8)")
-        compressed_topic = p("color_compressed_topic", TOPIC_COLOR_COMPRESSED, "compressed colour topic (jpeg or png)")
-        out_topic = p("prediction_topic", TOPIC_PREDICTION, "mono8 NYU40 prediction, same header as the colour image")
-        update_topic = p("model_update_topic", TOPIC_MODEL_UPDATE, "std_msgs/String checkpoint paths to hot-swap")
-        self._chunks_topic = p("model_chunks_topic", TOPIC_MODEL_CHUNKS,
-                               "the checkpoints' bytes in chunks (std_msgs/UInt8MultiArray), from a trainer on "
-                               "another host")
-        max_mb = p("model_transfer_max_mb", 1024.0, "largest checkpoint accepted over model_chunks_topic (MiB)")
-        transfer_timeout = p("model_transfer_timeout_s", 30.0, "a checkpoint transfer that gets no chunk for this "
-                                                               "long is dropped (the current model stays)")
-        threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
-        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
-                            p("qos_reliability", "reliable", "reliable or best_effort (for best-effort camera drivers)"))
-        self._log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        self._color_labels = p("color_labels", True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed")
-        topic, msgtype = color_input(transport, color_topic, compressed_topic)
-
+        super().__init__("segmentation_node", SegmentationParams)
+        p = self.params
         from uda_ros.models.checkpoint import load_source_model
         from uda_ros.models.predictor import Predictor
 
-        set_torch_threads(threads)
-        self.model_path, net, _ = load_source_model(model, device)
+        set_torch_threads(p.torch_threads)
+        self.model_path, net, _ = load_source_model(p.model, p.device)
         self.model_sha256 = file_sha256(self.model_path)
-        self.predictor = Predictor(net, device=device)
-        self.get_logger().info(f"model {self.model_path} on {device}")
+        self.predictor = Predictor(net, device=p.device)
+        self.get_logger().info(f"model {self.model_path} on {p.device}")
 
-        self._warn = WarnOnce(self)
         self._frames: KeepLatest[tuple[str, codec.Msg, np.ndarray | None, float]] = KeepLatest()
         self._updates: KeepLatest[_Update] = KeepLatest()
-        self._models_dir = run_dir / "segmentation" / "models"
-        self._assembler = Assembler(int(max_mb * 2**20), transfer_timeout, log=self.get_logger().info)
+        self._models_dir = Path(p.run_dir) / "segmentation" / "models"
+        self._assembler = Assembler(int(p.model_transfer_max_mb * 2**20), p.model_transfer_timeout_s,
+                                    log=self.get_logger().info)
         self._offered: set[str] = set()  # transfers whose local copy was looked for
         self.processed = 0
         self.latency_s = 0.0  # summed receive-to-publish time of processed frames
         self.segment_s = 0.0  # summed network time, as `uda-ros adapt` times its segment stage
         self.swaps = 0
-        self._pub = LabelPublisher(self, out_topic, qos, color=self._color_labels)
-        self._workers = [threading.Thread(target=self._segment_loop, daemon=True),
-                         threading.Thread(target=self._swap_loop, daemon=True)]
-        for w in self._workers:
-            w.start()
-        self.create_subscription(ros_type(msgtype), topic,
-                                 guarded(self, self._warn, topic, self._on_color(topic, msgtype)), qos, raw=True)
-        self._update_topic = update_topic
-        self.create_subscription(ros_type(codec.STRING), update_topic,
-                                 guarded(self, self._warn, update_topic, self._on_update), state_qos(), raw=True)
-        self.create_subscription(ros_type(CHUNK), self._chunks_topic,
-                                 guarded(self, self._warn, self._chunks_topic, self._on_chunk), chunk_qos(),
-                                 raw=True)
-        self.create_timer(1.0, guarded(self, self._warn, self._chunks_topic, self._expire))
-        self.create_timer(self._log_period, self._report)
-        report_progress(self, run_dir, lambda: {"segmented": self.processed, "swaps": self.swaps,
-                                                   "received": self._frames.received, "dropped": self._frames.dropped,
-                                                   "segment_s": round(self.segment_s, 2),
-                                                   "model_sha256": self.model_sha256})
+        self._pub = LabelPublisher(self, p.prediction_topic, self.stream_qos, color=p.color_labels)
+        self.start_worker(self._segment_loop, "segment")
+        self.start_worker(self._swap_loop, "swap")
+        topic, msgtype = p.color_input
+        self.subscribe(msgtype, topic, self._on_color(topic, msgtype))
+        self.subscribe(codec.STRING, p.model_update_topic, self._on_update, state_qos())
+        self.subscribe(CHUNK, p.model_chunks_topic, self._on_chunk, chunk_qos())
+        self.create_timer(1.0, guarded(self, self.warn, p.model_chunks_topic, self._expire))
+        self.create_timer(p.log_period_s, self._report)
+        report_progress(self, Path(p.run_dir), lambda: {"segmented": self.processed, "swaps": self.swaps,
+                                                     "received": self._frames.received,
+                                                     "dropped": self._frames.dropped,
+                                                     "segment_s": round(self.segment_s, 2),
+                                                     "model_sha256": self.model_sha256})
 
     def _on_color(self, topic: str, msgtype: str):
         def take(raw: bytes) -> None:
@@ -122,7 +92,7 @@ class SegmentationNode(Node):
         return take
 
     def _on_update(self, raw: bytes) -> None:
-        topic = self._update_topic
+        topic = self.params.model_update_topic
         path = decode(raw, codec.STRING, topic).data
         try:
             if not path or Path(path) == self.model_path:
@@ -135,13 +105,13 @@ class SegmentationNode(Node):
         if here:
             self._updates.put(_Update(Path(path)))
         else:
-            self.get_logger().info(f"{path} is not on this host; its bytes come on {self._chunks_topic}")
+            self.get_logger().info(f"{path} is not on this host; its bytes come on {self.params.model_chunks_topic}")
 
     def _received_path(self, header: ChunkHeader) -> Path:
         return self._models_dir / f"{header.sha256[:16]}.pt"
 
     def _on_chunk(self, raw: bytes) -> None:
-        header, data = decode_chunk(raw, self._chunks_topic)
+        header, data = decode_chunk(raw, self.params.model_chunks_topic)
         if header.sha256 == self.model_sha256:
             return
         if header.sha256 not in self._offered:
@@ -154,15 +124,16 @@ class SegmentationNode(Node):
                 self._updates.put(_Update(local, header.sha256))
         received = self._assembler.add(header, data)
         if received is not None:
-            self.get_logger().info(f"received {header.describe()} on {self._chunks_topic} in {received.seconds:.1f} s")
+            self.get_logger().info(f"received {header.describe()} on {self.params.model_chunks_topic} in "
+                                   f"{received.seconds:.1f} s")
             self._updates.put(_Update(self._received_path(header), header.sha256, received.data))
 
     def _expire(self) -> None:
         if (text := self._assembler.expire()) is not None:
-            self._warn(self._chunks_topic, f"{text}; keeping {self.model_path}")
+            self.warn(self.params.model_chunks_topic, f"{text}; keeping {self.model_path}")
 
     def _segment_loop(self) -> None:
-        while not self._frames.closed:
+        while not self.stopping.is_set():
             item = self._frames.get(timeout=0.5)
             if item is None:
                 continue
@@ -174,7 +145,7 @@ class SegmentationNode(Node):
                 self.segment_s += time.perf_counter() - t0
                 self._pub.publish(labels, codec.stamp_ns(msg), msg.header.frame_id)
             except (InputError, ValueError) as exc:
-                self._warn(topic, str(exc))
+                self.warn(topic, str(exc))
                 continue
             self.processed += 1
             self.latency_s += time.monotonic() - received
@@ -182,7 +153,7 @@ class SegmentationNode(Node):
     def _swap_loop(self) -> None:
         from uda_ros.models.checkpoint import read_checkpoint
 
-        while not self._updates.closed:
+        while not self.stopping.is_set():
             update = self._updates.get(timeout=0.5)
             if update is None or (update.sha256 is not None and update.sha256 == self.model_sha256):
                 continue
@@ -192,13 +163,14 @@ class SegmentationNode(Node):
                     save(update.data, path)
                 elif update.sha256 is not None and (found := file_sha256(path)) != update.sha256:
                     self.get_logger().info(f"{path} here is not the trainer's file (sha256 {found[:12]}, not "
-                                           f"{update.sha256[:12]}); waiting for its bytes on {self._chunks_topic}")
+                                           f"{update.sha256[:12]}); waiting for its bytes on "
+                                           f"{self.params.model_chunks_topic}")
                     continue
                 sha256 = update.sha256 or file_sha256(path)
                 self._assembler.ignore(sha256)  # the rest of its chunks, if they are still coming, is not needed
                 self.predictor.swap_weights(read_checkpoint(path))
             except (InputError, ValueError, RuntimeError, OSError) as exc:
-                self._warn("model update", f"{path}: not swapped in: {exc}")
+                self.warn("model update", f"{path}: not swapped in: {exc}")
                 continue
             self.model_path, self.model_sha256 = path, sha256
             self.swaps += 1
@@ -219,12 +191,6 @@ class SegmentationNode(Node):
             f"frames received {f.received}, segmented {self.processed}, dropped {f.dropped} "
             f"({100 * f.drop_rate():.1f}% keep-latest), mean latency {mean_ms:.0f} ms, model {self.model_path.name}"
             f"{receiving}")
-
-    def close(self) -> None:
-        self._frames.close()
-        self._updates.close()
-        for w in self._workers:
-            w.join(timeout=5.0)
 
 
 def main(args: list[str] | None = None) -> None:

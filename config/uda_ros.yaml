@@ -40,24 +40,45 @@ segmentation_node:
     color_labels: true
 
 mapping_node:
+# Depth + pose + Y* (exact stamps) -> the semantic TSDF, its snapshots and the RViz mesh.
   ros__parameters:
-    depth_topic: /camera/depth/image_raw
-    pose_topic: /camera/pose
-    prediction_topic: /uda/labels/prediction
-    camera_info_topic: /camera/color/camera_info
-    snapshot: ""                   # "" = RUN_DIR/mapping/map.npz (read by render_node, on this host)
-    voxel_size: 0.05
-    memory_budget_mb: 2048.0
-    restore: true                  # a restarted mapper resumes from its snapshot
-    snapshot_every: 50             # integrated frames between periodic snapshots
-    mesh_period_s: 5.0             # visualization_msgs/Marker on /uda/map/mesh (0 = off)
-    mesh_max_triangles: 30000
-    sync_capacity: 30
+    # subscription queue depth
     qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
     qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
-    on_time_jump: keep_map         # the clock went back (bag replayed, new walk, reset clock): keep_map or reset_map
-    stall_s: 30.0                  # input without output this long: the node logs that it is stalled, and why
+    # after the clock goes back (every synced topic behind the frames matched): keep_map (go on with the map and
+    # keyframes) or reset_map (an empty map; earlier keyframes dropped)
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
+    stall_s: 30.0
+    # depth image (16UC1 mm or 32FC1 m), registered to colour
+    depth_topic: /camera/depth/image_raw
+    # geometry_msgs/PoseStamped T_world_camera (optical frame)
+    pose_topic: /camera/pose
+    # Y* mono8 labels to fuse
+    prediction_topic: /uda/labels/prediction
+    # camera intrinsics (the latest is used)
+    camera_info_topic: /camera/color/camera_info
+    # run directory (snapshot default: RUN_DIR/mapping/map.npz); uda-ros graph sets it
+    run_dir: runs/graph
+    # map snapshot file (empty: RUN_DIR/mapping/map.npz), read by the render node, which runs on this host
+    snapshot: ''
+    # voxel size in metres (a restored snapshot keeps its own)
+    voxel_size: 0.05
+    # hard cap on the map's voxel storage
+    memory_budget_mb: 2048.0
+    # resume from the snapshot file when it exists (a restarted mapper goes on where it was)
+    restore: true
+    # integrated frames between periodic snapshots (0: only on request and shutdown)
+    snapshot_every: 50
+    # seconds between mesh markers (visualization_msgs/Marker on /uda/map/mesh; 0: off)
+    mesh_period_s: 5.0
+    # triangles per mesh marker at most
+    mesh_max_triangles: 30000
+    # messages buffered per topic while waiting for the rest of a frame
+    sync_capacity: 30
 
 render_node:
   ros__parameters:

@@ -12,11 +12,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from rclpy.node import Node
-
-from uda_ros.constants import FRAME_ID_MAP, TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_POSE, TOPIC_PREDICTION
+from uda_ros.constants import FRAME_ID_MAP
 from uda_ros.errors import InputError
 from uda_ros.graph import SERVICE_MAP_SNAPSHOT, TOPIC_MAP_INTEGRATED, TOPIC_MAP_MESH, TOPIC_SEQUENCE
+from uda_ros.graph.params.mapping import MappingParams
 from uda_ros.graph.rounds import SequenceInfo
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
@@ -25,37 +24,19 @@ from uda_ros.mapping.mesh_preview import mesh_preview
 from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
 from uda_ros.nodes.messages import (HEADER, MARKER, TRIGGER, decode, latched_qos, mesh_marker, ros_type, stamp_header,
                                     state_qos, stream_qos)
-from uda_ros.nodes.parameters import declare, declare_faults
-from uda_ros.nodes.runtime import WarnOnce, guarded, report_progress, run, watch_stall
+from uda_ros.nodes.node_base import UdaNode
+from uda_ros.nodes.runtime import guarded, report_progress, run, watch_stall
 
 
-class MappingNode(Node):
+class MappingNode(UdaNode[MappingParams]):
     def __init__(self) -> None:
-        super().__init__("mapping_node")
-        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
-        self.depth_topic = p("depth_topic", TOPIC_DEPTH, "depth image (16UC1 mm or 32FC1 m), registered to colour")
-        self.pose_topic = p("pose_topic", TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
-        self.pred_topic = p("prediction_topic", TOPIC_PREDICTION, "Y* mono8 labels to fuse")
-        info_topic = p("camera_info_topic", TOPIC_CAMERA_INFO, "camera intrinsics (the latest is used)")
-        run_dir = Path(p("run_dir", "runs/graph", "run directory (snapshot default: RUN_DIR/mapping/map.npz)"))
-        snapshot = p("snapshot", "", "map snapshot file (empty: RUN_DIR/mapping/map.npz), read by the render node, "
-                                     "which runs on this host")
-        voxel_size = p("voxel_size", MapConfig.voxel_size, "voxel size in metres (a restored snapshot keeps its own)")
-        budget = p("memory_budget_mb", MapConfig.memory_budget_mb, "hard cap on the map's voxel storage")
-        restore = p("restore", True, "resume from the snapshot file when it exists")
-        self.snapshot_every = p("snapshot_every", 50, "integrated frames between periodic snapshots (0: only on "
-                                                      "request and shutdown)")
-        mesh_period = p("mesh_period_s", 5.0, "seconds between mesh markers (0: off)")
-        self.mesh_max_triangles = p("mesh_max_triangles", 30000, "triangles per mesh marker at most")
-        capacity = p("sync_capacity", 30, "messages buffered per topic while waiting for the rest of a frame")
-        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
-                            p("qos_reliability", "reliable", "reliable or best_effort"))
-        log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        self.faults = declare_faults(self)
-
-        self.snapshot_path = Path(snapshot) if snapshot else run_dir / "mapping" / "map.npz"
+        super().__init__("mapping_node", MappingParams)
+        p = self.params
+        self.depth_topic, self.pose_topic, self.pred_topic = p.depth_topic, p.pose_topic, p.prediction_topic
+        self.faults = p.faults
+        self.snapshot_path = Path(p.snapshot) if p.snapshot else Path(p.run_dir) / "mapping" / "map.npz"
         self.tsdf = None
-        if restore and self.snapshot_path.exists():
+        if p.restore and self.snapshot_path.exists():
             try:
                 self.tsdf = SemanticTSDF.load(self.snapshot_path)
                 self.get_logger().info(f"restored {self.snapshot_path}: {self.tsdf.frames_integrated} frames, "
@@ -63,37 +44,34 @@ class MappingNode(Node):
             except InputError as exc:
                 self.get_logger().warning(f"{exc}; starting an empty map")
         if self.tsdf is None:
-            self.tsdf = SemanticTSDF(MapConfig(voxel_size=voxel_size, memory_budget_mb=budget))
+            self.tsdf = SemanticTSDF(MapConfig(voxel_size=p.voxel_size, memory_budget_mb=p.memory_budget_mb))
         self.sequence = SequenceInfo()
         self.intrinsics = None
         self.acked = {"integrated": 0, "skipped": 0}
         self._since_snapshot = 0
         self.integrate_s = 0.0  # summed integration time, as `uda-ros adapt` times its integrate stage
         self._mesh_integrated = 0  # an empty map has no mesh to show
-        self._warn = WarnOnce(self)
-        self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=capacity)
+        self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=p.sync_capacity)
         self.received = 0  # frame parts that arrived, for the stall check
 
         self._ack = self.create_publisher(ros_type(HEADER), TOPIC_MAP_INTEGRATED, stream_qos(100))
         self._mesh = self.create_publisher(ros_type(MARKER), TOPIC_MAP_MESH, latched_qos())
         self.create_service(ros_type(TRIGGER), SERVICE_MAP_SNAPSHOT, self._on_snapshot)
-        self.create_subscription(ros_type(codec.STRING), TOPIC_SEQUENCE,
-                                 guarded(self, self._warn, TOPIC_SEQUENCE, self._on_sequence), state_qos(), raw=True)
-        self.create_subscription(ros_type(codec.CAMERA_INFO), info_topic,
-                                 guarded(self, self._warn, info_topic, self._on_info(info_topic)), qos, raw=True)
+        self.subscribe(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
+        self.subscribe(codec.CAMERA_INFO, p.camera_info_topic, self._on_info(p.camera_info_topic))
         for topic, decoder, msgtype in ((self.depth_topic, codec.decode_depth, codec.IMAGE),
                                         (self.pose_topic, None, codec.POSE_STAMPED),
                                         (self.pred_topic, codec.decode_mono8, codec.IMAGE)):
-            self.create_subscription(ros_type(msgtype), topic,
-                                     guarded(self, self._warn, topic, self._on_part(topic, msgtype, decoder)), qos,
-                                     raw=True)
-        if mesh_period > 0:
-            self.create_timer(mesh_period, guarded(self, self._warn, TOPIC_MAP_MESH, self._publish_mesh))
-        self.create_timer(log_period, self._report)
-        stall = watch_stall(self, "mapping", self.faults.stall_s,
-                               lambda: (self.received, sum(self.acked.values()), self.sync.stats.describe()))
-        report_progress(self, run_dir, lambda: {"integrated": self.acked["integrated"], "skipped": self.acked["skipped"],
-                                                   "integrate_s": round(self.integrate_s, 2), "stall": stall.stalled})
+            self.subscribe(msgtype, topic, self._on_part(topic, msgtype, decoder))
+        if p.mesh_period_s > 0:
+            self.create_timer(p.mesh_period_s, guarded(self, self.warn, TOPIC_MAP_MESH, self._publish_mesh))
+        self.create_timer(p.log_period_s, self._report)
+        stall = watch_stall(self, "mapping", p.stall_s,
+                            lambda: (self.received, sum(self.acked.values()), self.sync.stats.describe()))
+        report_progress(self, Path(p.run_dir), lambda: {"integrated": self.acked["integrated"],
+                                                           "skipped": self.acked["skipped"],
+                                                           "integrate_s": round(self.integrate_s, 2),
+                                                           "stall": stall.stalled})
 
     def _on_sequence(self, raw: bytes) -> None:
         self.sequence = SequenceInfo.from_json(decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
@@ -110,13 +88,13 @@ class MappingNode(Node):
             if decoder is None:
                 value = codec.decode_pose(msg)
                 if value is None:  # still synced, so the frame is acknowledged as skipped
-                    self._warn(topic, f"{topic}: pose at {codec.stamp_ns(msg)} ns has NaN/inf values; frame not integrated")
+                    self.warn(topic, f"{topic}: pose at {codec.stamp_ns(msg)} ns has NaN/inf values; frame not integrated")
             else:
                 value = decoder(msg, topic)
             match = self.sync.add(topic, codec.stamp_ns(msg), value)
             if match is not None:
                 for held, line in match.warnings:
-                    self._warn(held, line)
+                    self.warn(held, line)
                 if match.jump is not None:
                     self._time_jump(match.jump)
                 self._integrate(match.stamp_ns, match.items)
@@ -135,21 +113,21 @@ class MappingNode(Node):
         if self.sequence.is_test(stamp):
             pass  # test frames are segmented and evaluated, never mapped
         elif self.intrinsics is None:
-            self._warn(self.depth_topic, f"frame at {stamp} ns: no camera_info received yet; frame not integrated")
+            self.warn(self.depth_topic, f"frame at {stamp} ns: no camera_info received yet; frame not integrated")
         else:
             t0 = time.perf_counter()
             try:
                 done = self.tsdf.integrate(parts[self.depth_topic], self.intrinsics, parts[self.pose_topic],
                                            parts[self.pred_topic])
             except (ValueError, MapMemoryError) as exc:  # depth, labels and camera_info disagree in size; map full
-                self._warn(self.depth_topic, f"frame at {stamp} ns not integrated: {exc}")
+                self.warn(self.depth_topic, f"frame at {stamp} ns not integrated: {exc}")
             self.integrate_s += time.perf_counter() - t0
         status = "integrated" if done else "skipped"
         self.acked[status] += 1
         self._ack.publish(stamp_header(stamp, status))
         if done:
             self._since_snapshot += 1
-            if self.snapshot_every and self._since_snapshot >= self.snapshot_every:
+            if self.params.snapshot_every and self._since_snapshot >= self.params.snapshot_every:
                 self._save()
 
     def _save(self) -> Path:
@@ -172,7 +150,7 @@ class MappingNode(Node):
         if self.tsdf.frames_integrated == self._mesh_integrated or self._mesh.get_subscription_count() == 0:
             return
         self._mesh_integrated = self.tsdf.frames_integrated
-        vertices, labels = mesh_preview(self.tsdf, self.mesh_max_triangles)
+        vertices, labels = mesh_preview(self.tsdf, self.params.mesh_max_triangles)
         self._mesh.publish(mesh_marker(vertices, labels, self.get_clock().now().nanoseconds, FRAME_ID_MAP))
 
     def _report(self) -> None:
@@ -184,6 +162,7 @@ class MappingNode(Node):
             f"pending {max(self.sync.pending().values())}")
 
     def close(self) -> None:
+        super().close()
         if self._since_snapshot:
             self._save()
 

@@ -21,6 +21,7 @@ from uda_ros.io.atomic import atomic_path
 #: node -> "module:class" of its parameters, in the order the file lists them.
 SECTIONS = {
     "segmentation_node": "uda_ros.graph.params.segmentation:SegmentationParams",
+    "mapping_node": "uda_ros.graph.params.mapping:MappingParams",
     "pose_relay_node": "uda_ros.graph.params.pose_relay:PoseRelayParams",
 }
 WIDTH = 120

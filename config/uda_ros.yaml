@@ -48,8 +48,9 @@ mapping_node:
     qos_reliability: reliable
     # seconds between progress lines
     log_period_s: 10.0
-    # after the clock goes back (every synced topic behind the frames matched): keep_map (go on with the map and
-    # keyframes) or reset_map (an empty map; earlier keyframes dropped)
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
     on_time_jump: keep_map
     # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
@@ -106,30 +107,58 @@ render_node:
     stall_s: 30.0
 
 refine_node:
+# Colour + Y^MC (+ depth and intrinsics for the geometric segmenter) -> Y^IR grid / informed.
   ros__parameters:
-    color_transport: raw
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    depth_topic: /camera/depth/image_raw
-    camera_info_topic: /camera/color/camera_info
-    instance_topic: /camera/instance/ground_truth
-    multiview_topic: /uda/labels/multiview
-    grid_topic: /uda/labels/refined/grid
-    informed_topic: /uda/labels/refined/informed
-    label_sets: [ir_g, ir_i]
-    segmenter: geometric           # geometric (no weights), sam (sam_checkpoint) or oracle (instance ground truth)
-    sam_checkpoint: ""
-    device: cpu
-    grid_spacing: 32
-    min_area_frac: 0.001
-    sync_capacity: 30
-    queue_capacity: 1000
+    # subscription queue depth
     qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
     qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
-    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
+    color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # depth image registered to colour
+    depth_topic: /camera/depth/image_raw
+    # camera intrinsics (the latest is used)
+    camera_info_topic: /camera/color/camera_info
+    # 16UC1 instance ids (segmenter oracle only)
+    instance_topic: /camera/instance/ground_truth
+    # Y^MC input
+    multiview_topic: /uda/labels/multiview
+    # Y^IR from grid prompts
+    grid_topic: /uda/labels/refined/grid
+    # Y^IR from informed prompts
+    informed_topic: /uda/labels/refined/informed
+    # refined sets to produce: ir_g (grid), ir_i (informed)
+    label_sets: [ir_g, ir_i]
+    # promptable segmenter: geometric (no weights), sam (sam_checkpoint) or oracle (instance ground truth)
+    segmenter: geometric
+    # Ultralytics SAM checkpoint for segmenter sam
+    sam_checkpoint: ''
+    # torch device for segmenter sam
+    device: cpu
+    # grid prompt spacing d in pixels
+    grid_spacing: 32
+    # informed prompts: smallest Y^MC component a, fraction of the image
+    min_area_frac: 0.001
+    # run directory (keyframe cache in RUN_DIR/refine); uda-ros graph sets it
+    run_dir: runs/graph
+    # messages buffered per topic while waiting for the rest of a frame
+    sync_capacity: 30
+    # Y^MC images queued for refinement
+    queue_capacity: 1000
+    # also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed
+    color_labels: true
 
 trainer_node:
   ros__parameters:

@@ -34,8 +34,9 @@ class FaultConfig:
 
 #: FaultConfig's fields as node parameters, with their descriptions.
 PARAMETERS = {
-    "on_time_jump": "after the clock goes back (every synced topic behind the frames matched): keep_map (go on "
-                    "with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped)",
+    "on_time_jump": "after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic "
+                    "behind the frames matched): keep_map (go on with the map and keyframes) or reset_map (an empty "
+                    "map; earlier keyframes dropped); the same in every node (docs/ROBOT.md \"Faults and restarts\")",
     "stall_s": "seconds of input without output after which the node logs that it is stalled, and why",
 }
 

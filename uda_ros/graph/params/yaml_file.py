@@ -22,6 +22,7 @@ from uda_ros.io.atomic import atomic_path
 SECTIONS = {
     "segmentation_node": "uda_ros.graph.params.segmentation:SegmentationParams",
     "mapping_node": "uda_ros.graph.params.mapping:MappingParams",
+    "refine_node": "uda_ros.graph.params.refine:RefineParams",
     "pose_relay_node": "uda_ros.graph.params.pose_relay:PoseRelayParams",
 }
 WIDTH = 120

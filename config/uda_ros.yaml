@@ -228,16 +228,22 @@ bag_player_node:
     on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
 
 bag_recorder_node:
+# Chosen topics into an MCAP rosbag2 directory, renamed into place when the node shuts down cleanly.
   ros__parameters:
-    # /camera/pose, /uda/round/status and /diagnostics too, so that config/foxglove_layout.json shows the
-    # recording. The colour image is in the input bag (open both in Foxglove); add /uda/map/mesh to record the
-    # mesh, which makes the mapper build one every mesh_period_s (CPU it otherwise spends on mapping).
-    topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
-             /uda/labels/refined/informed, /uda/labels/multiview/confidence, /uda/model/update,
-             /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
-             /uda/labels/refined/informed/color, /camera/pose, /uda/round/status, /diagnostics]
+    # rosbag2 directory to write (must not exist yet); uda-ros graph sets it
+    output: ''
+    # topics to record; the palette images, /camera/pose, /uda/round/status and /diagnostics too, so that
+    # config/foxglove_layout.json shows the recording. The colour image is in the input bag (open both in Foxglove); add
+    # /uda/map/mesh to record the mesh, which makes the mapper build one every mesh_period_s (CPU it otherwise spends on
+    # mapping)
+    topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid, /uda/labels/refined/informed,
+             /uda/labels/multiview/confidence, /uda/model/update, /uda/labels/prediction/color,
+             /uda/labels/multiview/color, /uda/labels/refined/grid/color, /uda/labels/refined/informed/color,
+             /camera/pose, /uda/round/status, /diagnostics]
+    # subscription queue depth (recording should not lose messages)
     qos_depth: 1000
-    compression: none              # or zstd: MCAP chunk compression (run_graph.sh --record-compression zstd)
+    # MCAP chunk compression: none or zstd (run_graph.sh --record-compression zstd)
+    compression: none
 
 pose_relay_node:
 # run_graph.sh --pose-relay, or on a robot: body poses -> /camera/pose (docs/ROBOT.md).

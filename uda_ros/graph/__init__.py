@@ -36,3 +36,8 @@ SERVICE_ADAPT = "/uda/adapt"
 #: std_srvs/Trigger on the mapper: write a map snapshot now; the response message is its path (the render node
 #: reads it, so the two run on one host: docs/ROBOT.md).
 SERVICE_MAP_SNAPSHOT = "/uda/map/snapshot"
+
+
+def color_topic(label_topic: str) -> str:
+    """Where the NYU40-palette image of a label topic goes (nodes/messages.LabelPublisher)."""
+    return label_topic.rstrip("/") + "/color"

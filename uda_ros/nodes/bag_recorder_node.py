@@ -16,27 +16,17 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_POSE,
-                               TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED)
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_ROUND_STATUS
+from uda_ros.graph.params.bag_recorder import BagRecorderParams
 from uda_ros.io import image_codec as codec
 from uda_ros.io.atomic import atomic_path
-from uda_ros.io.bag_writer import COMPRESSIONS, Rosbag2Writer
+from uda_ros.io.bag_writer import Rosbag2Writer
 from uda_ros.io.outputs import BAG_MARKER, write_marker
-from uda_ros.nodes.messages import color_topic, ros_type
-from uda_ros.nodes.parameters import declare
-from uda_ros.nodes.runtime import WarnOnce, guarded, run
-
-LABEL_TOPICS = [TOPIC_PREDICTION, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED]
-# The palette images, /camera/pose, the round status and the nodes' /diagnostics too, so that
-# config/foxglove_layout.json shows the recording (the colour image is in the input bag: open both).
-DEFAULT_TOPICS = [*LABEL_TOPICS, TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_MODEL_UPDATE, *map(color_topic, LABEL_TOPICS),
-                  TOPIC_POSE, TOPIC_ROUND_STATUS, TOPIC_DIAGNOSTICS]
+from uda_ros.nodes.node_base import UdaNode
+from uda_ros.nodes.runtime import run
 
 
 def _time(duration) -> QosTime:
@@ -61,37 +51,31 @@ def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-class BagRecorderNode(Node):
+class BagRecorderNode(UdaNode[BagRecorderParams]):
     #: Seconds the node goes on recording after SIGINT/SIGTERM (run): messages sent just before the graph
     #: stopped (the last model update) may still wait in the queue behind a burst of label images.
     drain_s = 1.0
 
     def __init__(self) -> None:
-        super().__init__("bag_recorder_node")
-        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
-        output = p("output", "", "rosbag2 directory to write (must not exist yet)")
-        self.wanted = p("topics", DEFAULT_TOPICS, "topics to record")
-        self._depth = p("qos_depth", 1000, "subscription queue depth (recording should not lose messages)")
-        compression = p("compression", "none", f"MCAP chunk compression: {' or '.join(COMPRESSIONS)}")
-        if not output:
+        super().__init__("bag_recorder_node", BagRecorderParams)
+        if not self.params.output:
             raise InputError("parameter output is required (output:=BAGDIR)")
-        self.output = Path(output)
+        self.output = Path(self.params.output)
         if self.output.exists():
             raise InputError(f"{self.output}: already exists; choose a new bag directory")
         self.counts: dict[str, int] = {}
         self._connections: dict = {}
         self._stack = contextlib.ExitStack()
         tmp = self._tmp = self._stack.enter_context(atomic_path(self.output, overwrite=False))
-        self._writer = Rosbag2Writer(tmp, compression)
+        self._writer = Rosbag2Writer(tmp, self.params.compression)
         self._writer.open()
-        self._warn = WarnOnce(self)
         self._discover()
         self.create_timer(1.0, self._discover)
         self.create_timer(10.0, self._report)
 
     def _discover(self) -> None:
         advertised = dict(self.get_topic_names_and_types())
-        for topic in self.wanted:
+        for topic in self.params.topics:
             if topic in self._connections or topic not in advertised:
                 continue
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
@@ -101,9 +85,8 @@ class BagRecorderNode(Node):
             self._connections[topic] = self._writer.add_connection(
                 topic, msgtype, typestore=codec.typestore(), offered_qos_profiles=[bag_qos(q) for q in offered])
             self.counts[topic] = 0
-            qos = subscription_qos(offered, self._depth)
-            self.create_subscription(ros_type(msgtype), topic, guarded(self, self._warn, topic, self._on_message(topic)),
-                                     qos, raw=True)
+            qos = subscription_qos(offered, self.params.qos_depth)
+            self.subscribe(msgtype, topic, self._on_message(topic), qos)
             self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
                                    f"{qos.durability.name.lower()})")
 
@@ -118,6 +101,7 @@ class BagRecorderNode(Node):
         self.get_logger().info("recorded " + (", ".join(f"{t} {n}" for t, n in self.counts.items()) or "nothing yet"))
 
     def close(self) -> None:
+        super().close()
         writer, self._writer = self._writer, None
         writer.close()
         write_marker(self._tmp, BAG_MARKER, kind="bag")

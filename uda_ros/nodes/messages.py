@@ -21,7 +21,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
-from uda_ros.graph import rounds
+from uda_ros.graph import color_topic, rounds
 from uda_ros.graph.transfer import ChunkHeader, split
 from uda_ros.io import image_codec as codec
 
@@ -146,11 +146,6 @@ class LabelPublisher:
         self._mono.publish(encode(codec.encode_mono8(labels, stamp_ns, frame_id)))
         if self._color is not None and self._color.get_subscription_count() > 0:
             self._color.publish(encode(codec.encode_color(colorize(labels), stamp_ns, "rgb8", frame_id)))
-
-
-def color_topic(label_topic: str) -> str:
-    """Where the NYU40-palette image of a label topic goes."""
-    return label_topic.rstrip("/") + "/color"
 
 
 def stream_qos(depth: int = 10, reliability: str = "reliable") -> QoSProfile:

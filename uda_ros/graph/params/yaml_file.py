@@ -23,6 +23,7 @@ SECTIONS = {
     "segmentation_node": "uda_ros.graph.params.segmentation:SegmentationParams",
     "mapping_node": "uda_ros.graph.params.mapping:MappingParams",
     "refine_node": "uda_ros.graph.params.refine:RefineParams",
+    "bag_recorder_node": "uda_ros.graph.params.bag_recorder:BagRecorderParams",
     "pose_relay_node": "uda_ros.graph.params.pose_relay:PoseRelayParams",
 }
 WIDTH = 120
@@ -50,7 +51,10 @@ def section(node: str) -> str:
     defaults = cls()
     for field in dataclasses.fields(cls):
         lines += [f"    # {line}" for line in textwrap.wrap(field.metadata["description"], WIDTH - 6)]
-        lines.append(f"    {field.name}: {yaml_value(getattr(defaults, field.name))}")
+        # A long list goes on under its first element, as one would write it by hand (YAML folds it back).
+        lines += textwrap.wrap(f"{field.name}: {yaml_value(getattr(defaults, field.name))}", WIDTH,
+                               initial_indent="    ", subsequent_indent=" " * (len(field.name) + 7),
+                               break_long_words=False, break_on_hyphens=False)
     return "\n".join(lines) + "\n"
 
 

@@ -276,23 +276,40 @@ pose_relay_node:
     # frame_id of the published poses (empty: the body poses' own)
     world_frame: ''
 
-foxglove_bridge_node:              # run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json
+foxglove_bridge_node:
+# The graph live in Foxglove over WebSocket: run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json.
   ros__parameters:
-    host: 127.0.0.1                # this host only
-    port: 8765
-    color_transport: raw
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    label_color_topics: [/uda/labels/prediction/color, /uda/labels/multiview/color,
-                         /uda/labels/refined/grid/color, /uda/labels/refined/informed/color]
-    pose_topic: /camera/pose
-    camera_frame: camera_color_optical_frame
-    mesh_topic: /uda/map/mesh
-    round_status_topic: /uda/round/status
-    progress_period_s: 2.0
+    # image and pose subscription queue depth
     qos_depth: 2
-    qos_reliability: best_effort   # a slow viewer never holds a publisher up
+    # best_effort (a slow viewer never holds a publisher up) or reliable
+    qos_reliability: best_effort
+    # seconds between progress lines
     log_period_s: 10.0
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
+    color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # address to serve on (127.0.0.1: this host only)
+    host: 127.0.0.1
+    # WebSocket port (0: any free port, logged)
+    port: 8765
+    # run directory whose RUN_DIR/status is served on /uda/progress; uda-ros graph sets it
+    run_dir: runs/graph
+    # rgb8 NYU40-palette label topics (<label topic>/color) to serve
+    label_color_topics: [/uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
+                         /uda/labels/refined/informed/color]
+    # geometry_msgs/PoseStamped T_world_camera
+    pose_topic: /camera/pose
+    # child frame of the camera transform on /tf
+    camera_frame: camera_color_optical_frame
+    # visualization_msgs/Marker TRIANGLE_LIST of the semantic map
+    mesh_topic: /uda/map/mesh
+    # the trainer's std_msgs/String JSON round status
+    round_status_topic: /uda/round/status
+    # seconds between /uda/progress messages (0: off)
+    progress_period_s: 2.0
 
 graph_launcher:                    # `uda-ros graph` (scripts/run_graph.sh) itself; no node reads this section
   ros__parameters:

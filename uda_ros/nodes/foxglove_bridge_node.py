@@ -21,17 +21,16 @@ from typing import Any, Callable
 
 import foxglove
 from foxglove import channels as fc
-from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from uda_ros.constants import FRAME_ID_CAMERA, FRAME_ID_MAP, TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_POSE
+from uda_ros.constants import FRAME_ID_MAP
 from uda_ros.errors import InputError
-from uda_ros.graph import TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.graph import foxglove_view as fv
+from uda_ros.graph.params.foxglove_bridge import FoxgloveBridgeParams
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes.messages import MARKER, decode, latched_qos, ros_type, stream_qos
-from uda_ros.nodes.parameters import color_input, declare
-from uda_ros.nodes.runtime import WarnOnce, guarded, run
+from uda_ros.nodes.messages import MARKER, decode, latched_qos
+from uda_ros.nodes.node_base import UdaNode
+from uda_ros.nodes.runtime import guarded, run
 
 
 @dataclass
@@ -50,32 +49,14 @@ class Stream:
         return any(ch.has_sinks() for ch in self.channels)
 
 
-class FoxgloveBridgeNode(Node):
+class FoxgloveBridgeNode(UdaNode[FoxgloveBridgeParams]):
     def __init__(self) -> None:
-        super().__init__("foxglove_bridge_node")
-        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
-        host = p("host", "127.0.0.1", "address to serve on (127.0.0.1: this host only)")
-        port = p("port", 8765, "WebSocket port (0: any free port, logged)")
-        self.run_dir = Path(p("run_dir", "runs/graph", "run directory whose RUN_DIR/status is served on /uda/progress"))
-        transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
-        color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic (rgb8 or bgr8)")
-        compressed_topic = p("color_compressed_topic", TOPIC_COLOR_COMPRESSED, "compressed colour topic (jpeg or png)")
-        label_topics = p("label_color_topics", list(fv.LABEL_COLOR_TOPICS.values()),
-                         "rgb8 NYU40-palette label topics (<label topic>/color) to serve")
-        pose_topic = p("pose_topic", TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera")
-        self.camera_frame = p("camera_frame", FRAME_ID_CAMERA, "child frame of the camera transform on /tf")
-        mesh_topic = p("mesh_topic", TOPIC_MAP_MESH, "visualization_msgs/Marker TRIANGLE_LIST of the semantic map")
-        status_topic = p("round_status_topic", TOPIC_ROUND_STATUS, "the trainer's std_msgs/String JSON round status")
-        progress_period = p("progress_period_s", 2.0, "seconds between /uda/progress messages (0: off)")
-        qos = stream_qos(p("qos_depth", 2, "image and pose subscription queue depth"),
-                            p("qos_reliability", "best_effort", "best_effort (a slow viewer never holds a publisher "
-                                                                "up) or reliable"))
-        log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        color = color_input(transport, color_topic, compressed_topic)
-
-        self._warn = WarnOnce(self)
+        super().__init__("foxglove_bridge_node", FoxgloveBridgeParams)
+        p = self.params
+        self.run_dir, self.camera_frame = Path(p.run_dir), p.camera_frame
+        qos, pose_topic, mesh_topic, status_topic = self.stream_qos, p.pose_topic, p.mesh_topic, p.round_status_topic
         self.streams = [self._image_stream(topic, msgtype, qos)
-                        for topic, msgtype in [color] + [(t, codec.IMAGE) for t in label_topics]]
+                        for topic, msgtype in [p.color_input] + [(t, codec.IMAGE) for t in p.label_color_topics]]
         pose_channel, tf_channel = fc.PoseInFrameChannel(pose_topic), fc.FrameTransformChannel(fv.TOPIC_TF)
         self.streams.append(Stream(pose_topic, codec.POSE_STAMPED, qos, [pose_channel, tf_channel],
                                    self._pose(pose_topic, pose_channel, tf_channel)))
@@ -88,15 +69,15 @@ class FoxgloveBridgeNode(Node):
                                        decode(raw, codec.STRING, status_topic).data))))
         self._progress = foxglove.Channel(fv.TOPIC_PROGRESS, message_encoding="json")
         try:
-            self.server = foxglove.start_server(name="uda_ros", host=host, port=port)
+            self.server = foxglove.start_server(name="uda_ros", host=p.host, port=p.port)
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types for a taken or bad address
-            raise InputError(f"ws://{host}:{port}: cannot serve the Foxglove bridge ({exc})") from None
-        self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.server.port} "
+            raise InputError(f"ws://{p.host}:{p.port}: cannot serve the Foxglove bridge ({exc})") from None
+        self.get_logger().info(f"Foxglove WebSocket server on ws://{p.host}:{self.server.port} "
                                f"(layout: config/foxglove_layout.json)")
         self.create_timer(0.5, self._follow_viewers)
-        if progress_period > 0:
-            self.create_timer(progress_period, guarded(self, self._warn, fv.TOPIC_PROGRESS, self._send_progress))
-        self.create_timer(log_period, self._report)
+        if p.progress_period_s > 0:
+            self.create_timer(p.progress_period_s, guarded(self, self.warn, fv.TOPIC_PROGRESS, self._send_progress))
+        self.create_timer(p.log_period_s, self._report)
 
     def _image_stream(self, topic: str, msgtype: str, qos: QoSProfile) -> Stream:
         channel = fc.RawImageChannel(topic)
@@ -123,9 +104,7 @@ class FoxgloveBridgeNode(Node):
         for s in self.streams:
             wanted = s.wanted()
             if wanted and s.subscription is None:
-                s.subscription = self.create_subscription(
-                    ros_type(s.msgtype), s.topic, guarded(self, self._warn, s.topic, self._forward(s)), s.qos,
-                    raw=True)
+                s.subscription = self.subscribe(s.msgtype, s.topic, self._forward(s), s.qos)
                 self.get_logger().info(f"a viewer watches {s.topic}: subscribed")
             elif not wanted and s.subscription is not None:
                 self.destroy_subscription(s.subscription)
@@ -148,6 +127,7 @@ class FoxgloveBridgeNode(Node):
         self.get_logger().info("forwarded: " + (", ".join(watched) if watched else "nothing (no viewer)"))
 
     def close(self) -> None:
+        super().close()
         self.server.stop()
 
 

@@ -25,6 +25,7 @@ SECTIONS = {
     "refine_node": "uda_ros.graph.params.refine:RefineParams",
     "bag_recorder_node": "uda_ros.graph.params.bag_recorder:BagRecorderParams",
     "pose_relay_node": "uda_ros.graph.params.pose_relay:PoseRelayParams",
+    "foxglove_bridge_node": "uda_ros.graph.params.foxglove_bridge:FoxgloveBridgeParams",
 }
 WIDTH = 120
 

@@ -27,7 +27,7 @@ from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.graph.progress import read_progress, round_line, status_line
 from uda_ros.io.image_codec import matrix_to_quaternion, quaternion_to_matrix
 
-#: Where the label streams' NYU40-palette images are (nodes/messages.color_topic of each label topic).
+#: Where the label streams' NYU40-palette images are (uda_ros.graph.color_topic of each label topic).
 LABEL_COLOR_TOPICS = {"Y* (prediction)": TOPIC_PREDICTION + "/color", "Y^MC (multiview)": TOPIC_MULTIVIEW + "/color",
                       "Y^IR grid": TOPIC_REFINED_GRID + "/color", "Y^IR informed": TOPIC_REFINED_INFORMED + "/color"}
 #: The camera pose as a transform (map -> camera optical frame), live only: a recording has the PoseStamped.

@@ -4,42 +4,82 @@
 # Topic names are the contract defaults; remap them (--ros-args -r) or set the *_topic parameters.
 
 segmentation_node:
+# Colour -> Y* on /uda/labels/prediction, the weights hot-swapped from the trainer's checkpoints.
   ros__parameters:
-    model: ""                      # source checkpoint; "" = the committed default model (or the paper's, docs/ADAPTATION.md)
-    device: cpu
-    color_transport: raw           # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    prediction_topic: /uda/labels/prediction
-    model_update_topic: /uda/model/update
-    model_chunks_topic: /uda/model/update/chunks  # the checkpoints' bytes, from a trainer on another host
-    model_transfer_max_mb: 1024.0
-    model_transfer_timeout_s: 30.0  # a transfer silent this long is dropped; the current model stays
-    torch_threads: 0
+    # subscription queue depth
     qos_depth: 10
-    qos_reliability: reliable      # best_effort for camera drivers that publish best effort
+    # reliable or best_effort (for camera drivers that publish best effort)
+    qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
-    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
+    color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # source checkpoint to start with (empty: the committed default model, or the paper's: docs/ADAPTATION.md)
+    model: ''
+    # run directory (progress in RUN_DIR/status); uda-ros graph sets it
+    run_dir: runs/graph
+    # torch device: cpu or cuda
+    device: cpu
+    # mono8 NYU40 prediction, same header as the colour image
+    prediction_topic: /uda/labels/prediction
+    # std_msgs/String checkpoint paths to hot-swap
+    model_update_topic: /uda/model/update
+    # the checkpoints' bytes in chunks (std_msgs/UInt8MultiArray), from a trainer on another host
+    model_chunks_topic: /uda/model/update/chunks
+    # largest checkpoint accepted over model_chunks_topic (MiB)
+    model_transfer_max_mb: 1024.0
+    # a checkpoint transfer that gets no chunk for this long is dropped (the current model stays)
+    model_transfer_timeout_s: 30.0
+    # torch intra-op threads (0: torch's default)
+    torch_threads: 0
+    # also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed
+    color_labels: true
 
 mapping_node:
+# Depth + pose + Y* (exact stamps) -> the semantic TSDF, its snapshots and the RViz mesh.
   ros__parameters:
-    depth_topic: /camera/depth/image_raw
-    pose_topic: /camera/pose
-    prediction_topic: /uda/labels/prediction
-    camera_info_topic: /camera/color/camera_info
-    snapshot: ""                   # "" = RUN_DIR/mapping/map.npz (read by render_node, on this host)
-    voxel_size: 0.05
-    memory_budget_mb: 2048.0
-    restore: true                  # a restarted mapper resumes from its snapshot
-    snapshot_every: 50             # integrated frames between periodic snapshots
-    mesh_period_s: 5.0             # visualization_msgs/Marker on /uda/map/mesh (0 = off)
-    mesh_max_triangles: 30000
-    sync_capacity: 30
+    # subscription queue depth
     qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
     qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
-    on_time_jump: keep_map         # the clock went back (bag replayed, new walk, reset clock): keep_map or reset_map
-    stall_s: 30.0                  # input without output this long: the node logs that it is stalled, and why
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
+    stall_s: 30.0
+    # depth image (16UC1 mm or 32FC1 m), registered to colour
+    depth_topic: /camera/depth/image_raw
+    # geometry_msgs/PoseStamped T_world_camera (optical frame)
+    pose_topic: /camera/pose
+    # Y* mono8 labels to fuse
+    prediction_topic: /uda/labels/prediction
+    # camera intrinsics (the latest is used)
+    camera_info_topic: /camera/color/camera_info
+    # run directory (snapshot default: RUN_DIR/mapping/map.npz); uda-ros graph sets it
+    run_dir: runs/graph
+    # map snapshot file (empty: RUN_DIR/mapping/map.npz), read by the render node, which runs on this host
+    snapshot: ''
+    # voxel size in metres (a restored snapshot keeps its own)
+    voxel_size: 0.05
+    # hard cap on the map's voxel storage
+    memory_budget_mb: 2048.0
+    # resume from the snapshot file when it exists (a restarted mapper goes on where it was)
+    restore: true
+    # integrated frames between periodic snapshots (0: only on request and shutdown)
+    snapshot_every: 50
+    # seconds between mesh markers (visualization_msgs/Marker on /uda/map/mesh; 0: off)
+    mesh_period_s: 5.0
+    # triangles per mesh marker at most
+    mesh_max_triangles: 30000
+    # messages buffered per topic while waiting for the rest of a frame
+    sync_capacity: 30
 
 render_node:
   ros__parameters:
@@ -67,30 +107,58 @@ render_node:
     stall_s: 30.0
 
 refine_node:
+# Colour + Y^MC (+ depth and intrinsics for the geometric segmenter) -> Y^IR grid / informed.
   ros__parameters:
-    color_transport: raw
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    depth_topic: /camera/depth/image_raw
-    camera_info_topic: /camera/color/camera_info
-    instance_topic: /camera/instance/ground_truth
-    multiview_topic: /uda/labels/multiview
-    grid_topic: /uda/labels/refined/grid
-    informed_topic: /uda/labels/refined/informed
-    label_sets: [ir_g, ir_i]
-    segmenter: geometric           # geometric (no weights), sam (sam_checkpoint) or oracle (instance ground truth)
-    sam_checkpoint: ""
-    device: cpu
-    grid_spacing: 32
-    min_area_frac: 0.001
-    sync_capacity: 30
-    queue_capacity: 1000
+    # subscription queue depth
     qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
     qos_reliability: reliable
+    # seconds between progress lines
     log_period_s: 10.0
-    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
+    color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # depth image registered to colour
+    depth_topic: /camera/depth/image_raw
+    # camera intrinsics (the latest is used)
+    camera_info_topic: /camera/color/camera_info
+    # 16UC1 instance ids (segmenter oracle only)
+    instance_topic: /camera/instance/ground_truth
+    # Y^MC input
+    multiview_topic: /uda/labels/multiview
+    # Y^IR from grid prompts
+    grid_topic: /uda/labels/refined/grid
+    # Y^IR from informed prompts
+    informed_topic: /uda/labels/refined/informed
+    # refined sets to produce: ir_g (grid), ir_i (informed)
+    label_sets: [ir_g, ir_i]
+    # promptable segmenter: geometric (no weights), sam (sam_checkpoint) or oracle (instance ground truth)
+    segmenter: geometric
+    # Ultralytics SAM checkpoint for segmenter sam
+    sam_checkpoint: ''
+    # torch device for segmenter sam
+    device: cpu
+    # grid prompt spacing d in pixels
+    grid_spacing: 32
+    # informed prompts: smallest Y^MC component a, fraction of the image
+    min_area_frac: 0.001
+    # run directory (keyframe cache in RUN_DIR/refine); uda-ros graph sets it
+    run_dir: runs/graph
+    # messages buffered per topic while waiting for the rest of a frame
+    sync_capacity: 30
+    # Y^MC images queued for refinement
+    queue_capacity: 1000
+    # also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed
+    color_labels: true
 
 trainer_node:
   ros__parameters:
@@ -160,16 +228,22 @@ bag_player_node:
     on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
 
 bag_recorder_node:
+# Chosen topics into an MCAP rosbag2 directory, renamed into place when the node shuts down cleanly.
   ros__parameters:
-    # /camera/pose, /uda/round/status and /diagnostics too, so that config/foxglove_layout.json shows the
-    # recording. The colour image is in the input bag (open both in Foxglove); add /uda/map/mesh to record the
-    # mesh, which makes the mapper build one every mesh_period_s (CPU it otherwise spends on mapping).
-    topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid,
-             /uda/labels/refined/informed, /uda/labels/multiview/confidence, /uda/model/update,
-             /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
-             /uda/labels/refined/informed/color, /camera/pose, /uda/round/status, /diagnostics]
+    # rosbag2 directory to write (must not exist yet); uda-ros graph sets it
+    output: ''
+    # topics to record; the palette images, /camera/pose, /uda/round/status and /diagnostics too, so that
+    # config/foxglove_layout.json shows the recording. The colour image is in the input bag (open both in Foxglove); add
+    # /uda/map/mesh to record the mesh, which makes the mapper build one every mesh_period_s (CPU it otherwise spends on
+    # mapping)
+    topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid, /uda/labels/refined/informed,
+             /uda/labels/multiview/confidence, /uda/model/update, /uda/labels/prediction/color,
+             /uda/labels/multiview/color, /uda/labels/refined/grid/color, /uda/labels/refined/informed/color,
+             /camera/pose, /uda/round/status, /diagnostics]
+    # subscription queue depth (recording should not lose messages)
     qos_depth: 1000
-    compression: none              # or zstd: MCAP chunk compression (run_graph.sh --record-compression zstd)
+    # MCAP chunk compression: none or zstd (run_graph.sh --record-compression zstd)
+    compression: none
 
 pose_relay_node:
 # run_graph.sh --pose-relay, or on a robot: body poses -> /camera/pose (docs/ROBOT.md).
@@ -202,23 +276,40 @@ pose_relay_node:
     # frame_id of the published poses (empty: the body poses' own)
     world_frame: ''
 
-foxglove_bridge_node:              # run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json
+foxglove_bridge_node:
+# The graph live in Foxglove over WebSocket: run_graph.sh --foxglove [PORT]; layout: config/foxglove_layout.json.
   ros__parameters:
-    host: 127.0.0.1                # this host only
-    port: 8765
-    color_transport: raw
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    label_color_topics: [/uda/labels/prediction/color, /uda/labels/multiview/color,
-                         /uda/labels/refined/grid/color, /uda/labels/refined/informed/color]
-    pose_topic: /camera/pose
-    camera_frame: camera_color_optical_frame
-    mesh_topic: /uda/map/mesh
-    round_status_topic: /uda/round/status
-    progress_period_s: 2.0
+    # image and pose subscription queue depth
     qos_depth: 2
-    qos_reliability: best_effort   # a slow viewer never holds a publisher up
+    # best_effort (a slow viewer never holds a publisher up) or reliable
+    qos_reliability: best_effort
+    # seconds between progress lines
     log_period_s: 10.0
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
+    color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # address to serve on (127.0.0.1: this host only)
+    host: 127.0.0.1
+    # WebSocket port (0: any free port, logged)
+    port: 8765
+    # run directory whose RUN_DIR/status is served on /uda/progress; uda-ros graph sets it
+    run_dir: runs/graph
+    # rgb8 NYU40-palette label topics (<label topic>/color) to serve
+    label_color_topics: [/uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
+                         /uda/labels/refined/informed/color]
+    # geometry_msgs/PoseStamped T_world_camera
+    pose_topic: /camera/pose
+    # child frame of the camera transform on /tf
+    camera_frame: camera_color_optical_frame
+    # visualization_msgs/Marker TRIANGLE_LIST of the semantic map
+    mesh_topic: /uda/map/mesh
+    # the trainer's std_msgs/String JSON round status
+    round_status_topic: /uda/round/status
+    # seconds between /uda/progress messages (0: off)
+    progress_period_s: 2.0
 
 graph_launcher:                    # `uda-ros graph` (scripts/run_graph.sh) itself; no node reads this section
   ros__parameters:

@@ -42,29 +42,57 @@ mapping_node:
     stall_s: 30.0                  # input without output this long: the node logs that it is stalled, and why
 
 render_node:
+# Keyframe selection, the adaptation rounds and Y^MC rendered from the map's snapshot.
   ros__parameters:
-    pose_topic: /camera/pose
-    camera_info_topic: /camera/color/camera_info
-    multiview_topic: /uda/labels/multiview
-    snapshot: ""                   # fallback when the mapper's snapshot service does not answer
-    mc_fill: nearest               # Y^MC pixels without a map hit: nearest (dense, as the paper) or none (0)
-    mode: end_of_sequence          # or every_n_keyframes (online rounds; run_graph.sh --rounds-every N)
-    every_n: 50
-    continual: previous            # online: fine-tune the round before's models (or cumulative: the source model)
-    replay: 100                    # previous: earlier keyframes replayed per round, balanced over rooms (0: none)
-    keyframe_cap: 0                # keyframes kept at most, oldest non-replay dropped first (0: all)
-    keyframe_stride: 1             # 1 and no thresholds = every adapt frame, as `uda-ros adapt`
-    min_translation_m: 0.0
-    min_rotation_deg: 0.0
-    snapshot_timeout_s: 60.0
-    handshake_timeout_s: 30.0
-    round_wait_s: 3600.0
-    qos_depth: 10
-    qos_reliability: reliable
-    log_period_s: 10.0
-    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # after the clock goes back (every synced topic behind the frames matched): keep_map (go on with the map and
+    # keyframes) or reset_map (an empty map; earlier keyframes dropped)
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
+    # subscription queue depth
+    qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
+    qos_reliability: reliable
+    # seconds between progress lines
+    log_period_s: 10.0
+    # geometry_msgs/PoseStamped T_world_camera (optical frame)
+    pose_topic: /camera/pose
+    # camera intrinsics (the latest is used)
+    camera_info_topic: /camera/color/camera_info
+    # Y^MC mono8 per keyframe, stamped like the keyframe
+    multiview_topic: /uda/labels/multiview
+    # run directory (state in RUN_DIR/render)
+    run_dir: runs/graph
+    # map snapshot to render from when the mapper's snapshot service does not answer (empty: RUN_DIR/mapping/map.npz)
+    snapshot: ''
+    # Y^MC pixels without a map hit: nearest (the class of the nearest pixel with a hit: dense, as the paper) or none
+    # (left 0)
+    mc_fill: nearest
+    # end_of_sequence or every_n_keyframes (online rounds; run_graph.sh --rounds-every N)
+    mode: end_of_sequence
+    # every_n_keyframes: new keyframes per round
+    every_n: 50
+    # every_n_keyframes: previous (each round fine-tunes the round before's models on its new keyframes + the replay
+    # memory) or cumulative (the source model on every keyframe kept)
+    continual: previous
+    # previous: earlier keyframes replayed per round, balanced over the rooms seen (0: none)
+    replay: 100
+    # keyframes kept at most, the oldest not in the replay memory dropped first (0: all)
+    keyframe_cap: 0
+    # every n-th posed adapt frame is a keyframe candidate (1 and no thresholds: every adapt frame, as `uda-ros adapt`)
+    keyframe_stride: 1
+    # candidate needs this much motion since the last keyframe (0: off)
+    min_translation_m: 0.0
+    # ... or this much rotation (0: off)
+    min_rotation_deg: 0.0
+    # seconds to wait for the mapper's snapshot
+    snapshot_timeout_s: 60.0
+    # seconds to wait for the trainer to collect a round
+    handshake_timeout_s: 30.0
+    # seconds a due round waits for the trainer's previous round
+    round_wait_s: 3600.0
+    # also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed
+    color_labels: true
 
 refine_node:
   ros__parameters:

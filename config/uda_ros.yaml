@@ -163,29 +163,59 @@ trainer_node:
     stall_s: 30.0
 
 bag_player_node:
+# Plays a contract bag frame by frame (`bag` is required), marks its test split, starts the final round.
   ros__parameters:
-    rate: 0.0                      # real-time factor; 0 = as fast as the graph consumes (flow control)
-    test_rate: -1.0                # the test frames' (only evaluated); -1 = rate
+    # after the clock goes back (every synced topic behind the frames matched): keep_map (go on with the map and
+    # keyframes) or reset_map (an empty map; earlier keyframes dropped)
+    on_time_jump: keep_map
+    # contract bag to play (rosbag2 directory or .mcap)
+    bag: ''
+    # real-time factor (0: as fast as flow control allows)
+    rate: 0.0
+    # real-time factor of the test frames, which are only evaluated (-1: rate; 0: as fast as flow control allows)
+    test_rate: -1.0
+    # wait for the graph's acknowledgements of each frame
     flow_control: true
-    pause_for_rounds: false        # an experiment's lockstep: pause while a round trains (no round coalesced)
+    # pause while a round announced on /uda/round is not done (an experiment's lockstep: no round is coalesced)
+    pause_for_rounds: false
+    # seconds to wait for one frame's acknowledgements
     ack_timeout_s: 30.0
-    resend_attempts: 3             # an unacknowledged frame is sent again (e.g. a node restarted mid-run)
+    # times an unacknowledged frame is sent again (flow control), e.g. to a node restarted mid-run
+    resend_attempts: 3
+    # topics that must echo every frame's stamp
     wait_for: [/uda/labels/prediction]
+    # topics that must echo the stamp of frames with a pose
     wait_for_posed: [/uda/map/integrated]
-    wait_for_nodes: []             # run_graph.sh passes the nodes it started
+    # node names whose subscriptions must be up before playing (run_graph.sh passes the nodes it started)
+    wait_for_nodes: []
+    # seconds to wait for those nodes
     startup_timeout_s: 300.0
+    # pause after they are up, for DDS matching
     start_delay_s: 1.0
-    adapt_fraction: 0.8            # the last 20% of the frames are test frames, as in `uda-ros adapt`
-    test_bag: ""                   # cross-sequence protocol: test on this bag instead (run_graph.sh --test-bag)
+    # leading fraction of the frames that adapt; the rest test
+    adapt_fraction: 0.8
+    # second sequence to test on, played after the bag (then every frame of bag adapts), as `uda-ros adapt --test-bag`
+    # (run_graph.sh --test-bag)
+    test_bag: ''
+    # colour encoding: rgb8, bgr8, jpeg or png (lossy jpeg changes Y* against uda-ros adapt)
     color_format: rgb8
+    # depth encoding: 32FC1 (lossless) or 16UC1
     depth_encoding: 32FC1
+    # call /uda/adapt after the last frame
     adapt_at_end: true
+    # seconds between the last frame and /uda/adapt
     settle_s: 2.0
+    # seconds to wait for the /uda/adapt service
     adapt_timeout_s: 60.0
+    # run directory (progress in RUN_DIR/player)
+    run_dir: runs/graph
+    # skip the frames a previous run of this player already sent
     resume: true
+    # publisher queue depth
     qos_depth: 10
-    passes: 1                      # times the bag is played in a row; each later pass is a backward time jump
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # times the bag is played in a row; each pass after the first goes back in time, which the nodes handle as
+    # on_time_jump says (a resumed player resumes the first)
+    passes: 1
 
 bag_recorder_node:
   ros__parameters:

@@ -121,46 +121,94 @@ refine_node:
     stall_s: 30.0
 
 trainer_node:
+# Collects the training pairs, fine-tunes per round, hands the deployed model over, writes the report.
   ros__parameters:
-    model: ""                      # source checkpoint; "" = the committed default model
-    strategy: ir_gi                # the strategy whose model `deploy` hands to the segmentation node
-    deploy: final                  # model to the segmentation node after the final round (every_round: after each; never)
-    strategies: [pt, mc, ir_g, ir_i, ir_gi]   # trained and evaluated in every round (report.json)
+    # strategy whose model the segmentation node gets (when `deploy` says): mc, ir_g, ir_i, ir_gi
+    strategy: ir_gi
+    # strategies trained (pt: the source model as is) and evaluated in every round (report.json)
+    strategies: [pt, mc, ir_g, ir_i, ir_gi]
+    # fine-tuning epochs (ir_gi runs half)
     epochs: 10
+    # learning rate (Adam)
     lr: 1.0e-05
+    # batch size
     batch_size: 4
+    # keep BatchNorm statistics frozen while fine-tuning (batch 4 of one room is one view's)
+    freeze_batchnorm: true
+    # fine-tuning loss: ce or softmax_ce (the paper's code)
+    loss: ce
+    # training seed
     seed: 0
+    # torch device: cpu or cuda
     device: cpu
+    # processes fine-tuning strategies side by side (0: one per strategy up to one per CPU core)
+    train_workers: 0
+    # rows per figure of the report
     figure_rows: 4
-    pseudo_weight: none            # or confidence: pixels below pseudo_threshold ignored (docs/ADAPTATION.md)
+    # none (every pseudo-label pixel counts) or confidence (pixels whose map confidence on
+    # /uda/labels/multiview/confidence is below pseudo_threshold are ignored; docs/ADAPTATION.md)
+    pseudo_weight: none
+    # with pseudo_weight confidence: the confidence (0..1) a pixel needs
     pseudo_threshold: 0.5
-    loss: ce                       # fine-tuning loss: ce, or softmax_ce (the paper's code)
-    freeze_batchnorm: true         # BatchNorm statistics frozen while fine-tuning (batch 4 of one room)
-    train_workers: 0               # processes fine-tuning strategies side by side (0: one per strategy up to one per core)
-    test_bag: ""                   # score every round on this bag from disk (run_graph.sh --rounds-every: BAG2)
-    source_test_bags: []           # source-domain bags every round is scored on (forgetting; run_graph.sh makes them)
-    source_replay: 0               # labelled source-domain frames every round also fine-tunes on (run_graph.sh --source-replay)
-    source_replay_bags: []         # the bags they are picked from, evenly (e.g. rooms the source model was trained on)
-    color_transport: raw
-    color_topic: /camera/color/image_raw
-    color_compressed_topic: /camera/color/image_raw/compressed
-    prediction_topic: /uda/labels/prediction
-    semantic_gt_topic: /camera/semantic/ground_truth
-    multiview_topic: /uda/labels/multiview
-    grid_topic: /uda/labels/refined/grid
-    informed_topic: /uda/labels/refined/informed
-    model_update_topic: /uda/model/update
-    model_chunks_topic: /uda/model/update/chunks  # the checkpoints' bytes, for segmentation nodes on other hosts
-    model_chunk_kb: 1024
-    sync_capacity: 30
-    label_timeout_s: 60.0
-    frame_grace_s: 5.0
-    torch_threads: 0
-    qos_depth: 10
-    qos_reliability: reliable
-    log_period_s: 10.0
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # after the clock goes back (every synced topic behind the frames matched): keep_map (go on with the map and
+    # keyframes) or reset_map (an empty map; earlier keyframes dropped)
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
+    # subscription queue depth
+    qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
+    qos_reliability: reliable
+    # seconds between progress lines
+    log_period_s: 10.0
+    # run directory: report.json, report.md; state in RUN_DIR/trainer
+    run_dir: runs/graph
+    # source checkpoint every strategy is fine-tuned from (empty: the committed default)
+    model: ''
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
+    color_transport: raw
+    # raw colour topic
+    color_topic: /camera/color/image_raw
+    # compressed colour topic
+    color_compressed_topic: /camera/color/image_raw/compressed
+    # Y* of the current model
+    prediction_topic: /uda/labels/prediction
+    # mono8 ground truth (evaluation only)
+    semantic_gt_topic: /camera/semantic/ground_truth
+    # Y^MC
+    multiview_topic: /uda/labels/multiview
+    # Y^IR grid
+    grid_topic: /uda/labels/refined/grid
+    # Y^IR informed
+    informed_topic: /uda/labels/refined/informed
+    # where new checkpoint paths are published
+    model_update_topic: /uda/model/update
+    # where new checkpoints' bytes go, in chunks (for segmentation nodes on other hosts)
+    model_chunks_topic: /uda/model/update/chunks
+    # bytes per chunk on model_chunks_topic, in KiB
+    model_chunk_kb: 1024
+    # messages buffered per topic while waiting for the rest of a frame
+    sync_capacity: 30
+    # a round trains once no label arrived for this long
+    label_timeout_s: 60.0
+    # after this long a round stops waiting for keyframes whose colour/Y* were never stored
+    frame_grace_s: 5.0
+    # score every round on this bag read from disk, with its rooms (an experiment's second walk, run_graph.sh --rounds-
+    # every: BAG2; empty: the test frames received so far)
+    test_bag: ''
+    # source-domain bags every round's models are also scored on, their frames pooled (forgetting: run_graph.sh makes
+    # them; empty: none)
+    source_test_bags: []
+    # labelled source-domain frames every round also fine-tunes on, against forgetting (0: none; picked evenly from
+    # source_replay_bags; run_graph.sh --source-replay)
+    source_replay: 0
+    # bags of labelled source-domain frames (e.g. rooms the source model was trained on) to rehearse with
+    source_replay_bags: []
+    # when the deployed strategy's model goes to the segmentation node: final (after the final round: the map takes Y*
+    # of the source model all along), every_round (later Y* come from adapted models: a self-training loop) or never
+    deploy: final
+    # torch intra-op threads (0: torch's default)
+    torch_threads: 0
 
 bag_player_node:
 # Plays a contract bag frame by frame (`bag` is required), marks its test split, starts the final round.

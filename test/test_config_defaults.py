@@ -60,7 +60,7 @@ def test_trainer_parameters_are_the_method_config_defaults():
 
     trainer = yaml.safe_load((ROOT / "config" / "uda_ros.yaml").read_text())["trainer_node"]["ros__parameters"]
     defaults = AdaptConfig().to_dict()
-    from uda_ros.nodes.trainer_node import PARAMETERS
+    from uda_ros.graph.params.trainer import PARAMETERS
 
     assert set(PARAMETERS) <= set(trainer), "every method setting of the trainer is in config/uda_ros.yaml"
     assert {k: trainer[k] for k in PARAMETERS} == {k: defaults[k] for k in PARAMETERS}

@@ -25,145 +25,79 @@ import time
 import traceback
 from pathlib import Path
 
-from rclpy.node import Node
-
-from uda_ros.constants import (TOPIC_COLOR, TOPIC_COLOR_COMPRESSED, TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
-                               TOPIC_MULTIVIEW_CONFIDENCE, TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED,
-                               TOPIC_SEMANTIC_GT)
+from uda_ros.constants import TOPIC_MULTIVIEW_CONFIDENCE
 from uda_ros.errors import InputError
-from uda_ros.graph import (TOPIC_KEYFRAME, TOPIC_MODEL_CHUNKS, TOPIC_MULTIVIEW_HIT, TOPIC_NODE_STATUS, TOPIC_ROUND,
-                           TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
+from uda_ros.graph import (TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_NODE_STATUS, TOPIC_ROUND, TOPIC_ROUND_STATUS,
+                           TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.params.trainer import TrainerParams
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
 from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
+from uda_ros.graph.trainer_collect import Collected, TrainerFrames
 from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, round_sets, train_round
-from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes.messages import (HEADER, FilePublisher, decode, json_object, latched_qos, ros_type, stamp_of,
                                     state_qos, stream_qos, string)
-from uda_ros.nodes.parameters import color_input, declare, declare_faults, declare_fields, set_torch_threads
-from uda_ros.nodes.runtime import WarnOnce, forget_dropped_keyframes, guarded, report_progress, run, watch_stall
-from uda_ros.pipeline.config import AdaptConfig
+from uda_ros.nodes.node_base import UdaNode
+from uda_ros.nodes.parameters import color_input, set_torch_threads
+from uda_ros.nodes.runtime import forget_dropped_keyframes, report_progress, run, watch_stall
 
 
-#: The trainer's parameters that are the method's settings (pipeline/config.py owns their defaults).
-PARAMETERS = {
-    "strategy": "strategy whose model the segmentation node gets after each round: mc, ir_g, ir_i, ir_gi",
-    "strategies": "strategies trained (pt: the source model as is) and evaluated in every round",
-    "epochs": "fine-tuning epochs (ir_gi runs half)",
-    "lr": "learning rate (Adam)",
-    "batch_size": "batch size",
-    "freeze_batchnorm": "keep BatchNorm statistics frozen while fine-tuning (batch 4 of one room is one view's)",
-    "loss": "fine-tuning loss: ce or softmax_ce (the paper's code)",
-    "seed": "training seed",
-    "device": "torch device: cpu or cuda",
-    "train_workers": "processes fine-tuning strategies side by side (0: one per strategy up to one per CPU core)",
-    "figure_rows": "rows per figure of the report",
-    "pseudo_weight": "none (every pseudo-label pixel counts) or confidence (pixels whose map confidence on "
-                     "/uda/labels/multiview/confidence is below pseudo_threshold are ignored)",
-    "pseudo_threshold": "with pseudo_weight confidence: the confidence (0..1) a pixel needs",
-}
-
-
-class TrainerNode(Node):
+class TrainerNode(UdaNode[TrainerParams]):
     def __init__(self) -> None:
-        super().__init__("trainer_node")
-        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
-        self.run_dir = Path(p("run_dir", "runs/graph", "run directory: report.json, report.md; state in RUN_DIR/trainer"))
-        model = p("model", "", "source checkpoint every strategy is fine-tuned from (empty: the committed default)")
-        self.cfg = AdaptConfig(**declare_fields(self, AdaptConfig, PARAMETERS))
-        round_sets(self.cfg)  # a strategy the graph cannot train fails here, before the model loads
-        transport = p("color_transport", "raw", "raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)")
-        color_topic = p("color_topic", TOPIC_COLOR, "raw colour topic")
-        compressed_topic = p("color_compressed_topic", TOPIC_COLOR_COMPRESSED, "compressed colour topic")
-        self.pred_topic = p("prediction_topic", TOPIC_PREDICTION, "Y* of the current model")
-        self.gt_topic = p("semantic_gt_topic", TOPIC_SEMANTIC_GT, "mono8 ground truth (evaluation only)")
-        label_topics = {"mc": p("multiview_topic", TOPIC_MULTIVIEW, "Y^MC"),
-                        "ir_g": p("grid_topic", TOPIC_REFINED_GRID, "Y^IR grid"),
-                        "ir_i": p("informed_topic", TOPIC_REFINED_INFORMED, "Y^IR informed")}
-        update_topic = p("model_update_topic", TOPIC_MODEL_UPDATE, "where new checkpoint paths are published")
-        chunks_topic = p("model_chunks_topic", TOPIC_MODEL_CHUNKS, "where new checkpoints' bytes go, in chunks")
-        chunk_kb = p("model_chunk_kb", 1024, "bytes per chunk on model_chunks_topic, in KiB")
-        self.capacity = p("sync_capacity", 30, "messages buffered per topic while waiting for the rest of a frame")
-        self.label_timeout = p("label_timeout_s", 60.0, "a round trains once no label arrived for this long")
-        self.frame_grace = p("frame_grace_s", 5.0, "after this long a round stops waiting for keyframes whose "
-                                                   "colour/Y* were never stored")
-        test_bag = p("test_bag", "", "score every round on this bag read from disk, with its rooms (an experiment's "
-                                     "second walk; empty: the test frames received so far)")
-        source_bags = p("source_test_bags", [], "source-domain bags every round's models are also scored on, "
-                                                "their frames pooled (forgetting; empty: none)")
-        source_replay = p("source_replay", 0, "labelled source-domain frames every round also fine-tunes on, against "
-                                              "forgetting (0: none; picked evenly from source_replay_bags)")
-        replay_bags = p("source_replay_bags", [], "bags of labelled source-domain frames (e.g. rooms the source "
-                                                 "model was trained on) to rehearse with")
-        self.deploy = p("deploy", "final", "when the deployed strategy's model goes to the segmentation node: final "
-                                           "(after the final round: the map takes Y* of the source model all along), "
-                                           "every_round (later Y* come from adapted models: a self-training loop) "
-                                           "or never")
-        threads = p("torch_threads", 0, "torch intra-op threads (0: torch's default)")
-        qos = stream_qos(p("qos_depth", 10, "subscription queue depth"),
-                            p("qos_reliability", "reliable", "reliable or best_effort"))
-        log_period = p("log_period_s", 10.0, "seconds between progress lines")
-        self.faults = declare_faults(self)
-        self.color_topic, color_type = color_input(transport, color_topic, compressed_topic)
+        super().__init__("trainer_node", TrainerParams)
+        p = self.params
+        self.run_dir, self.cfg, self.deploy = Path(p.run_dir), p.adapt, p.deploy
+        color_topic, color_type = color_input(p.color_transport, p.color_topic, p.color_compressed_topic)
 
         from uda_ros.graph.transfer import file_sha256
         from uda_ros.models.checkpoint import load_source_model
 
-        publishes(self.deploy, final=True)  # a bad value fails here, before anything loads
-        set_torch_threads(threads)
-        self.model_path, self.source_model, meta = load_source_model(model, self.cfg.device)
+        set_torch_threads(p.torch_threads)
+        self.model_path, self.source_model, meta = load_source_model(p.model, self.cfg.device)
         # The model the segmentation node runs until a round's is published; hashed once, not every round.
         self._source_sha256 = None if self.deploy == "every_round" else file_sha256(self.model_path)
-        self.test_bag = Path(test_bag) if test_bag else None
+        self.test_bag = Path(p.test_bag) if p.test_bag else None
         if self.test_bag is not None and not self.test_bag.exists():
-            raise InputError(f"test_bag {test_bag}: no such bag")
-        self.source_frames = self._source_frames(source_bags)
-        self.rehearsal = self._rehearsal(replay_bags, source_replay)
+            raise InputError(f"test_bag {p.test_bag}: no such bag")
+        self.source_frames = self._source_frames(list(p.source_test_bags))
+        self.rehearsal = self._rehearsal(list(p.source_replay_bags), p.source_replay)
         self.model_name = meta.get("model_name") or getattr(self.source_model, "model_name", None)
         self.state_dir = self.run_dir / "trainer"
         self.record = RoundRecord(self.state_dir)
-        self.frames = FrameStore(self.state_dir / "frames")
-        self.test = FrameStore(self.state_dir / "test")
-        self.sequence = SequenceInfo()
-        self._make_syncs()
+        self.inputs = TrainerFrames(self.state_dir, color_topic, p.prediction_topic, p.semantic_gt_topic,
+                                    p.sync_capacity)
+        self.frames, self.test = self.inputs.frames, self.inputs.test  # what train_round reads
         self.round: Round | None = None  # the round being collected or trained
         self._state, self._state_round, self._state_final = "idle", None, False
         self._round_summary: dict = {}  # the last finished round's mIoU, for the console
         self._training: TrainingProgress | None = None
         self._last_label = self._round_started = 0.0
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._warn = WarnOnce(self)
         self._nodes: dict[str, dict] = {}  # the other nodes' latest /uda/status
         self._deployed: str | None = None  # SHA-256 of the model the segmentation node is to run (None: no round yet)
-        self._arrived = 0  # keyframe announcements and test colour heard, for the stall check
-        self._stall = watch_stall(self, "trainer frames", self.faults.stall_s, self._stall_counts)
+        self._stall = watch_stall(self, "trainer frames", p.faults.stall_s, self.inputs.stall_counts)
 
         self._status_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_ROUND_STATUS, latched_qos())
-        self._update_pub = self.create_publisher(ros_type(codec.STRING), update_topic, latched_qos())
-        if chunk_kb <= 0:
-            raise InputError(f"model_chunk_kb must be positive, got {chunk_kb}")
-        self._chunk_pub = FilePublisher(self, chunks_topic, chunk_kb * 1024)
+        self._update_pub = self.create_publisher(ros_type(codec.STRING), p.model_update_topic, latched_qos())
+        self._chunk_pub = FilePublisher(self, p.model_chunks_topic, p.model_chunk_kb * 1024)
         self._write_progress = report_progress(self, self.run_dir, self._progress_fields)
         self._republish_last_model()
         self._resume_round()
-        sub = lambda msgtype, topic, fn, q=qos: self.create_subscription(  # noqa: E731
-            ros_type(msgtype), topic, guarded(self, self._warn, topic, fn), q, raw=True)
-        sub(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
-        sub(codec.STRING, TOPIC_ROUND, self._on_round, state_qos())
-        sub(codec.STRING, TOPIC_NODE_STATUS, self._on_node_status, latched_qos(100))
-        sub(color_type, self.color_topic, self._on_frame_part(self.color_topic, color_type, codec.decode_color))
-        sub(codec.IMAGE, self.pred_topic, self._on_frame_part(self.pred_topic, codec.IMAGE, codec.decode_mono8))
-        sub(codec.IMAGE, self.gt_topic, self._on_frame_part(self.gt_topic, codec.IMAGE, codec.decode_mono8))
-        sub(HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, HEADER, None), stream_qos(100))
-        for name, topic in {**label_topics, MC_HIT: TOPIC_MULTIVIEW_HIT,
-                            MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE}.items():
-            sub(codec.IMAGE, topic, self._on_label(name, topic), stream_qos(1000))
-        forget_dropped_keyframes(self, self._warn, self.frames)
-        self._worker = threading.Thread(target=self._round_loop, daemon=True)
-        self._worker.start()
-        self.create_timer(log_period, self._report)
+        self.subscribe(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
+        self.subscribe(codec.STRING, TOPIC_ROUND, self._on_round, state_qos())
+        self.subscribe(codec.STRING, TOPIC_NODE_STATUS, self._on_node_status, latched_qos(100))
+        self.subscribe(color_type, color_topic, self._on_frame_part(color_topic, color_type, codec.decode_color))
+        for topic in (p.prediction_topic, p.semantic_gt_topic):
+            self.subscribe(codec.IMAGE, topic, self._on_frame_part(topic, codec.IMAGE, codec.decode_mono8))
+        self.subscribe(HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, HEADER, None), stream_qos(100))
+        labels = {"mc": p.multiview_topic, "ir_g": p.grid_topic, "ir_i": p.informed_topic, MC_HIT: TOPIC_MULTIVIEW_HIT,
+                  MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE}
+        for name, topic in labels.items():
+            self.subscribe(codec.IMAGE, topic, self._on_label(name, topic), stream_qos(1000))
+        forget_dropped_keyframes(self, self.warn, self.frames)
+        self.start_worker(self._round_loop, "rounds")
+        self.create_timer(p.log_period_s, self._report)
 
     def _source_frames(self, bags: list[str]) -> list:
         from uda_ros.train.datasets import bag_frames, labeled_arrays
@@ -178,8 +112,6 @@ class TrainerNode(Node):
     def _rehearsal(self, bags: list[str], count: int) -> list:
         from uda_ros.train.rehearsal import rehearsal_frames
 
-        if count < 0:
-            raise InputError(f"source_replay must be >= 0, got {count}")
         pairs = rehearsal_frames(bags, count)
         if pairs:
             self.get_logger().info(f"every round also fine-tunes on {len(pairs)} labelled source-domain frames of "
@@ -188,18 +120,15 @@ class TrainerNode(Node):
 
     # --- collecting ---------------------------------------------------------------------------------
 
-    def _make_syncs(self) -> None:
-        gt = [self.gt_topic] if self.sequence.has_semantic_gt else []
-        self.keyframe_sync = ExactStampSync([self.color_topic, self.pred_topic, TOPIC_KEYFRAME, *gt], capacity=self.capacity)
-        self.test_sync = ExactStampSync([self.color_topic, self.gt_topic], capacity=self.capacity)
-
     def _on_sequence(self, raw: bytes) -> None:
         sequence = SequenceInfo.from_json(decode(raw, codec.STRING, TOPIC_SEQUENCE).data)
-        if sequence != self.sequence:
-            self.sequence = sequence
-            self._make_syncs()
+        if self.inputs.set_sequence(sequence):
             self.get_logger().info(f"sequence {sequence.source}: test frames from {sequence.test_start_ns} ns, "
                                    f"ground truth {'yes' if sequence.has_semantic_gt else 'no'}")
+
+    @property
+    def sequence(self) -> SequenceInfo:
+        return self.inputs.sequence
 
     def _on_node_status(self, raw: bytes) -> None:
         status = json_object(raw, TOPIC_NODE_STATUS, {"node": str}, required=("node",))
@@ -207,38 +136,19 @@ class TrainerNode(Node):
             self._nodes[status.pop("node")] = status
 
     def _on_frame_part(self, topic: str, msgtype: str, decoder):
-        names = {self.color_topic: "rgb", self.pred_topic: "pt", self.gt_topic: "gt"}
-
         def take(raw: bytes) -> None:
             msg = decode(raw, msgtype, topic)
-            stamp, value = stamp_of(msg), None if decoder is None else decoder(msg, topic)
-            test = self.sequence.is_test(stamp)
-            # Test colour counts only where ground truth comes to complete it.
-            self._arrived += topic == TOPIC_KEYFRAME or (test and topic == self.color_topic
-                                                         and self.sequence.has_semantic_gt)
-            if test and topic in (self.color_topic, self.gt_topic):
-                match, store = self.test_sync.add(topic, stamp, value), self.test
-            elif not test:
-                if topic not in self.keyframe_sync.topics:
-                    raise InputError(f"{topic}: message at {stamp} ns for an adapt frame, but {TOPIC_SEQUENCE} says "
-                                     "the sequence has no ground truth; skipped")
-                match, store = self.keyframe_sync.add(topic, stamp, value), self.frames
-            else:
+            stamp = stamp_of(msg)
+            test, match = self.inputs.add(topic, stamp, None if decoder is None else decoder(msg, topic))
+            if match is None:
                 return
-            if match is not None:
-                for held, line in match.warnings:
-                    self._warn(held, line)
-                if match.jump is not None:
-                    # Frames are stored by stamp: a replayed frame replaces itself; the render node drops the
-                    # keyframes of before the jump with reset_map.
-                    self.get_logger().warning(f"{match.jump.describe()}: {'test' if test else 'keyframe'} sync "
-                                              f"restarted (on_time_jump {self.faults.on_time_jump})")
-                store.put_many(match.stamp_ns, {names[t]: v for t, v in match.items.items() if t in names})
+            for held, line in match.warnings:
+                self.warn(held, line)
+            if match.jump is not None:
+                # The render node drops the keyframes of before the jump with reset_map.
+                self.get_logger().warning(f"{match.jump.describe()}: {'test' if test else 'keyframe'} sync "
+                                          f"restarted (on_time_jump {self.params.on_time_jump})")
         return take
-
-    def _stall_counts(self) -> tuple[int, int, str]:
-        k, t = self.keyframe_sync.stats, self.test_sync.stats
-        return self._arrived, k.matched + t.matched, f"keyframes: {k.describe()}; test frames: {t.describe()}"
 
     def _on_label(self, name: str, topic: str):
         def take(raw: bytes) -> None:
@@ -311,24 +221,18 @@ class TrainerNode(Node):
         self._status(rnd, "collecting")
 
     def _round_loop(self) -> None:
-        while not self._stop.wait(1.0):
+        while not self.stopping.wait(1.0):
             with self._lock:
                 rnd, now = self.round, time.monotonic()
                 idle, age = now - self._last_label, now - self._round_started
             if rnd is None:
                 continue
             complete = len(complete_keyframes(rnd, self.frames, self._labels(rnd), round_sets(self.cfg)))
-            # A keyframe whose colour or Y* never got here (dropped by a busy segmentation node, or sent while
-            # this node was down) will not come any more once the round is a few seconds old.
-            stored = set(self.frames.stamps("rgb", "pt"))
-            expected = len(rnd.keyframes) if age < self.frame_grace else sum(s in stored for s in rnd.keyframes)
-            if complete < expected and idle < self.label_timeout:
+            collected = Collected.of(rnd, self.frames, complete, age, self.params.frame_grace_s)
+            if not collected.ready(idle, self.params.label_timeout_s):
                 continue
-            if complete < len(rnd.keyframes):
-                self.get_logger().warning(
-                    f"round {rnd.index}: training on {complete} of {len(rnd.keyframes)} keyframes "
-                    f"({len(rnd.keyframes) - expected} without stored colour/Y*, {expected - complete} without labels "
-                    f"after {idle:.0f} s)")
+            if (short := collected.shortfall(idle)) is not None:
+                self.get_logger().warning(f"round {rnd.index}: {short}")
             self._train(rnd, complete)
             with self._lock:
                 if self.round is rnd:
@@ -393,12 +297,8 @@ class TrainerNode(Node):
         with self._lock:
             rnd = self.round
         text = "no round" if rnd is None else f"round {rnd.index} of {len(rnd.keyframes)} keyframes in progress"
-        self.get_logger().info(f"keyframes stored {self.keyframe_sync.stats.matched}, test frames stored "
-                               f"{self.test_sync.stats.matched}; {text}")
-
-    def close(self) -> None:
-        self._stop.set()
-        self._worker.join(timeout=5.0)
+        self.get_logger().info(f"keyframes stored {self.inputs.keyframe_sync.stats.matched}, test frames stored "
+                               f"{self.inputs.test_sync.stats.matched}; {text}")
 
 
 def main(args: list[str] | None = None) -> None:

@@ -21,6 +21,7 @@ from uda_ros.io.atomic import atomic_path
 #: node -> "module:class" of its parameters, in the order the file lists them.
 SECTIONS = {
     "render_node": "uda_ros.graph.params.render:RenderParams",
+    "trainer_node": "uda_ros.graph.params.trainer:TrainerParams",
     "bag_player_node": "uda_ros.graph.params.bag_player:BagPlayerParams",
     "pose_relay_node": "uda_ros.graph.params.pose_relay:PoseRelayParams",
 }

@@ -1,0 +1,96 @@
+"""What the trainer node collects, ROS-free: its frames by stamp (TrainerFrames) and when a round it collects is
+ready to train (Collected)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from uda_ros.errors import InputError
+from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_SEQUENCE
+from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.rounds import Round, SequenceInfo
+from uda_ros.graph.sync import ExactStampSync, Match
+
+
+class TrainerFrames:
+    """Colour, Y* and ground truth of every announced keyframe (frames/) and colour and ground truth of the test
+    frames (test/), each exact-stamp synced into its store under state_dir; the syncs follow the sequence
+    description (ground truth or not)."""
+
+    def __init__(self, state_dir: Path, color_topic: str, pred_topic: str, gt_topic: str, capacity: int) -> None:
+        self.color_topic, self.pred_topic, self.gt_topic, self.capacity = color_topic, pred_topic, gt_topic, capacity
+        self.names = {color_topic: "rgb", pred_topic: "pt", gt_topic: "gt"}
+        self.frames = FrameStore(Path(state_dir) / "frames")
+        self.test = FrameStore(Path(state_dir) / "test")
+        self.arrived = 0  # keyframe announcements and test colour heard, for the stall check
+        self.sequence = SequenceInfo()
+        self._make_syncs()
+
+    def _make_syncs(self) -> None:
+        gt = [self.gt_topic] if self.sequence.has_semantic_gt else []
+        self.keyframe_sync = ExactStampSync([self.color_topic, self.pred_topic, TOPIC_KEYFRAME, *gt],
+                                            capacity=self.capacity)
+        self.test_sync = ExactStampSync([self.color_topic, self.gt_topic], capacity=self.capacity)
+
+    def set_sequence(self, sequence: SequenceInfo) -> bool:
+        """A sequence description; True when it is new (the syncs start again)."""
+        if sequence == self.sequence:
+            return False
+        self.sequence = sequence
+        self._make_syncs()
+        return True
+
+    def add(self, topic: str, stamp: int, value: Any) -> tuple[bool, Match | None]:
+        """One part of a frame (value None: a keyframe announcement); returns whether the frame is a test frame
+        and the match it completed, already stored."""
+        test = self.sequence.is_test(stamp)
+        # Test colour counts only where ground truth comes to complete it.
+        self.arrived += topic == TOPIC_KEYFRAME or (test and topic == self.color_topic
+                                                    and self.sequence.has_semantic_gt)
+        if test and topic in (self.color_topic, self.gt_topic):
+            match, store = self.test_sync.add(topic, stamp, value), self.test
+        elif not test:
+            if topic not in self.keyframe_sync.topics:
+                raise InputError(f"{topic}: message at {stamp} ns for an adapt frame, but {TOPIC_SEQUENCE} says "
+                                 "the sequence has no ground truth; skipped")
+            match, store = self.keyframe_sync.add(topic, stamp, value), self.frames
+        else:
+            return test, None
+        if match is not None:
+            # Frames are stored by stamp: a replayed frame (after a time jump) replaces itself.
+            store.put_many(match.stamp_ns, {self.names[t]: v for t, v in match.items.items() if t in self.names})
+        return test, match
+
+    def stall_counts(self) -> tuple[int, int, str]:
+        k, t = self.keyframe_sync.stats, self.test_sync.stats
+        return self.arrived, k.matched + t.matched, f"keyframes: {k.describe()}; test frames: {t.describe()}"
+
+
+@dataclass(frozen=True)
+class Collected:
+    """How far a round's collection is: keyframes complete (colour, Y* and every label set), and those expected."""
+
+    complete: int
+    expected: int
+    keyframes: int
+
+    @classmethod
+    def of(cls, rnd: Round, frames: FrameStore, complete: int, age_s: float, frame_grace_s: float) -> Collected:
+        # A keyframe whose colour or Y* never got here (dropped by a busy segmentation node, or sent while the
+        # trainer was down) will not come any more once the round is frame_grace_s old.
+        stored = set(frames.stamps("rgb", "pt"))
+        expected = len(rnd.keyframes) if age_s < frame_grace_s else sum(s in stored for s in rnd.keyframes)
+        return cls(complete, expected, len(rnd.keyframes))
+
+    def ready(self, idle_s: float, label_timeout_s: float) -> bool:
+        """Every keyframe expected is complete, or no label came for label_timeout_s."""
+        return self.complete >= self.expected or idle_s >= label_timeout_s
+
+    def shortfall(self, idle_s: float) -> str | None:
+        """Why fewer than every keyframe is trained on (None: all are)."""
+        if self.complete >= self.keyframes:
+            return None
+        return (f"training on {self.complete} of {self.keyframes} keyframes ({self.keyframes - self.expected} "
+                f"without stored colour/Y*, {self.expected - self.complete} without labels after {idle_s:.0f} s)")

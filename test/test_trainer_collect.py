@@ -8,7 +8,7 @@ import pytest
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME
 from uda_ros.graph.rounds import Round, SequenceInfo
-from uda_ros.graph.trainer_collect import Collected, TrainerFrames
+from uda_ros.graph.trainer_collect import Collected, SourceDomain, TrainerFrames
 
 RGB, PT, GT = "/rgb", "/pt", "/gt"
 
@@ -53,3 +53,13 @@ def test_a_round_trains_once_complete_or_after_the_label_timeout(tmp_path):
     assert old.expected == 1 and old.ready(idle_s=1.0, label_timeout_s=60.0)  # 20's colour never came
     assert old.shortfall(1.0) == "training on 1 of 2 keyframes (1 without stored colour/Y*, 0 without labels after 1 s)"
     assert Collected(2, 2, 2).shortfall(0.0) is None
+
+
+def test_no_source_domain_bags_no_source_domain_frames():
+    none = SourceDomain.load((), (), 0)
+    assert none == SourceDomain([], []) and none.describe(0, 0) == []
+    with pytest.raises(InputError, match="needs labelled source-domain bags"):
+        SourceDomain.load((), (), 3)
+    pair = (np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.uint8))
+    assert SourceDomain([pair], []).describe(1, 0) == [
+        "every round is also scored on 1 source-domain frames of 1 bags (source_test_bags)"]

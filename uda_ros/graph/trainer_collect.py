@@ -1,11 +1,14 @@
-"""What the trainer node collects, ROS-free: its frames by stamp (TrainerFrames) and when a round it collects is
-ready to train (Collected)."""
+"""What the trainer node collects, ROS-free: its frames by stamp (TrainerFrames), when a round it collects is
+ready to train (Collected) and the source-domain frames read from disk beside them (SourceDomain)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_SEQUENCE
@@ -94,3 +97,28 @@ class Collected:
             return None
         return (f"training on {self.complete} of {self.keyframes} keyframes ({self.keyframes - self.expected} "
                 f"without stored colour/Y*, {self.expected - self.complete} without labels after {idle_s:.0f} s)")
+
+
+@dataclass(frozen=True)
+class SourceDomain:
+    """Labelled source-domain frames: those every round's models are also scored on, pooled (source_test_bags,
+    for forgetting), and those every round also fine-tunes on (source_replay of source_replay_bags)."""
+
+    scored: list[tuple[np.ndarray, np.ndarray]]
+    rehearsal: list[tuple[np.ndarray, np.ndarray]]
+
+    @classmethod
+    def load(cls, test_bags: Sequence[str], replay_bags: Sequence[str], replay: int) -> SourceDomain:
+        from uda_ros.train.datasets import bag_frames, labeled_arrays
+        from uda_ros.train.rehearsal import rehearsal_frames
+
+        scored = [pair for bag in test_bags
+                  for pair in zip(*labeled_arrays(bag_frames(bag), source=f"source_test_bags {bag}"), strict=True)]
+        return cls(scored, rehearsal_frames(list(replay_bags), replay))
+
+    def describe(self, test_bags: int, replay_bags: int) -> list[str]:
+        """Lines for the log: what every round uses besides the keyframes."""
+        return [*([f"every round is also scored on {len(self.scored)} source-domain frames of {test_bags} bags "
+                   "(source_test_bags)"] if self.scored else []),
+                *([f"every round also fine-tunes on {len(self.rehearsal)} labelled source-domain frames of "
+                   f"{replay_bags} bags (source_replay)"] if self.rehearsal else [])]

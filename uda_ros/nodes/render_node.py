@@ -258,7 +258,8 @@ class RenderNode(UdaNode[RenderParams]):
                                f", trainer: {status.get('state', 'no news')} (round {status.get('round', '-')})")
 
     def close(self) -> None:
-        self._wake.set()
+        self.stopping.set()
+        self._wake.set()  # the round loop sees `stopping` at once
         super().close()
 
 

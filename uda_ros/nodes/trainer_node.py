@@ -33,7 +33,7 @@ from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.params.trainer import TrainerParams
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
 from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
-from uda_ros.graph.trainer_collect import Collected, TrainerFrames
+from uda_ros.graph.trainer_collect import Collected, SourceDomain, TrainerFrames
 from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, publishes, round_sets, train_round
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes.messages import (HEADER, FilePublisher, decode, json_object, latched_qos, ros_type, stamp_of,
@@ -60,8 +60,10 @@ class TrainerNode(UdaNode[TrainerParams]):
         self.test_bag = Path(p.test_bag) if p.test_bag else None
         if self.test_bag is not None and not self.test_bag.exists():
             raise InputError(f"test_bag {p.test_bag}: no such bag")
-        self.source_frames = self._source_frames(list(p.source_test_bags))
-        self.rehearsal = self._rehearsal(list(p.source_replay_bags), p.source_replay)
+        source = SourceDomain.load(p.source_test_bags, p.source_replay_bags, p.source_replay)
+        for line in source.describe(len(p.source_test_bags), len(p.source_replay_bags)):
+            self.get_logger().info(line)
+        self.source_frames, self.rehearsal = source.scored, source.rehearsal
         self.model_name = meta.get("model_name") or getattr(self.source_model, "model_name", None)
         self.state_dir = self.run_dir / "trainer"
         self.record = RoundRecord(self.state_dir)
@@ -98,25 +100,6 @@ class TrainerNode(UdaNode[TrainerParams]):
         forget_dropped_keyframes(self, self.warn, self.frames)
         self.start_worker(self._round_loop, "rounds")
         self.create_timer(p.log_period_s, self._report)
-
-    def _source_frames(self, bags: list[str]) -> list:
-        from uda_ros.train.datasets import bag_frames, labeled_arrays
-
-        frames = [pair for bag in bags
-                  for pair in zip(*labeled_arrays(bag_frames(bag), source=f"source_test_bags {bag}"), strict=True)]
-        if frames:
-            self.get_logger().info(f"every round is also scored on {len(frames)} source-domain frames of "
-                                   f"{len(bags)} bags (source_test_bags)")
-        return frames
-
-    def _rehearsal(self, bags: list[str], count: int) -> list:
-        from uda_ros.train.rehearsal import rehearsal_frames
-
-        pairs = rehearsal_frames(bags, count)
-        if pairs:
-            self.get_logger().info(f"every round also fine-tunes on {len(pairs)} labelled source-domain frames of "
-                                   f"{len(bags)} bags (source_replay)")
-        return pairs
 
     # --- collecting ---------------------------------------------------------------------------------
 

@@ -82,29 +82,58 @@ mapping_node:
     sync_capacity: 30
 
 render_node:
+# Keyframe selection, the adaptation rounds and Y^MC rendered from the map's snapshot.
   ros__parameters:
-    pose_topic: /camera/pose
-    camera_info_topic: /camera/color/camera_info
-    multiview_topic: /uda/labels/multiview
-    snapshot: ""                   # fallback when the mapper's snapshot service does not answer
-    mc_fill: nearest               # Y^MC pixels without a map hit: nearest (dense, as the paper) or none (0)
-    mode: end_of_sequence          # or every_n_keyframes (online rounds; run_graph.sh --rounds-every N)
-    every_n: 50
-    continual: previous            # online: fine-tune the round before's models (or cumulative: the source model)
-    replay: 100                    # previous: earlier keyframes replayed per round, balanced over rooms (0: none)
-    keyframe_cap: 0                # keyframes kept at most, oldest non-replay dropped first (0: all)
-    keyframe_stride: 1             # 1 and no thresholds = every adapt frame, as `uda-ros adapt`
-    min_translation_m: 0.0
-    min_rotation_deg: 0.0
-    snapshot_timeout_s: 60.0
-    handshake_timeout_s: 30.0
-    round_wait_s: 3600.0
-    qos_depth: 10
-    qos_reliability: reliable
-    log_period_s: 10.0
-    color_labels: true             # labels in the NYU40 palette on <label topic>/color (rgb8)
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
+    # subscription queue depth
+    qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
+    qos_reliability: reliable
+    # seconds between progress lines
+    log_period_s: 10.0
+    # geometry_msgs/PoseStamped T_world_camera (optical frame)
+    pose_topic: /camera/pose
+    # camera intrinsics (the latest is used)
+    camera_info_topic: /camera/color/camera_info
+    # Y^MC mono8 per keyframe, stamped like the keyframe
+    multiview_topic: /uda/labels/multiview
+    # run directory (state in RUN_DIR/render)
+    run_dir: runs/graph
+    # map snapshot to render from when the mapper's snapshot service does not answer (empty: RUN_DIR/mapping/map.npz)
+    snapshot: ''
+    # Y^MC pixels without a map hit: nearest (the class of the nearest pixel with a hit: dense, as the paper) or none
+    # (left 0)
+    mc_fill: nearest
+    # end_of_sequence or every_n_keyframes (online rounds; run_graph.sh --rounds-every N)
+    mode: end_of_sequence
+    # every_n_keyframes: new keyframes per round
+    every_n: 50
+    # every_n_keyframes: previous (each round fine-tunes the round before's models on its new keyframes + the replay
+    # memory) or cumulative (the source model on every keyframe kept)
+    continual: previous
+    # previous: earlier keyframes replayed per round, balanced over the rooms seen (0: none)
+    replay: 100
+    # keyframes kept at most, the oldest not in the replay memory dropped first (0: all)
+    keyframe_cap: 0
+    # every n-th posed adapt frame is a keyframe candidate (1 and no thresholds: every adapt frame, as `uda-ros adapt`)
+    keyframe_stride: 1
+    # candidate needs this much motion since the last keyframe (0: off)
+    min_translation_m: 0.0
+    # ... or this much rotation (0: off)
+    min_rotation_deg: 0.0
+    # seconds to wait for the mapper's snapshot
+    snapshot_timeout_s: 60.0
+    # seconds to wait for the trainer to collect a round
+    handshake_timeout_s: 30.0
+    # seconds a due round waits for the trainer's previous round
+    round_wait_s: 3600.0
+    # also publish the labels in the NYU40 palette (rgb8) on <label topic>/color while subscribed
+    color_labels: true
 
 refine_node:
 # Colour + Y^MC (+ depth and intrinsics for the geometric segmenter) -> Y^IR grid / informed.
@@ -161,71 +190,151 @@ refine_node:
     color_labels: true
 
 trainer_node:
+# Collects the training pairs, fine-tunes per round, hands the deployed model over, writes the report.
   ros__parameters:
-    model: ""                      # source checkpoint; "" = the committed default model
-    strategy: ir_gi                # the strategy whose model `deploy` hands to the segmentation node
-    deploy: final                  # model to the segmentation node after the final round (every_round: after each; never)
-    strategies: [pt, mc, ir_g, ir_i, ir_gi]   # trained and evaluated in every round (report.json)
+    # strategy whose model the segmentation node gets (when `deploy` says): mc, ir_g, ir_i, ir_gi
+    strategy: ir_gi
+    # strategies trained (pt: the source model as is) and evaluated in every round (report.json)
+    strategies: [pt, mc, ir_g, ir_i, ir_gi]
+    # fine-tuning epochs (ir_gi runs half)
     epochs: 10
+    # learning rate (Adam)
     lr: 1.0e-05
+    # batch size
     batch_size: 4
+    # keep BatchNorm statistics frozen while fine-tuning (batch 4 of one room is one view's)
+    freeze_batchnorm: true
+    # fine-tuning loss: ce or softmax_ce (the paper's code)
+    loss: ce
+    # training seed
     seed: 0
+    # torch device: cpu or cuda
     device: cpu
+    # processes fine-tuning strategies side by side (0: one per strategy up to one per CPU core)
+    train_workers: 0
+    # rows per figure of the report
     figure_rows: 4
-    pseudo_weight: none            # or confidence: pixels below pseudo_threshold ignored (docs/ADAPTATION.md)
+    # none (every pseudo-label pixel counts) or confidence (pixels whose map confidence on
+    # /uda/labels/multiview/confidence is below pseudo_threshold are ignored; docs/ADAPTATION.md)
+    pseudo_weight: none
+    # with pseudo_weight confidence: the confidence (0..1) a pixel needs
     pseudo_threshold: 0.5
-    loss: ce                       # fine-tuning loss: ce, or softmax_ce (the paper's code)
-    freeze_batchnorm: true         # BatchNorm statistics frozen while fine-tuning (batch 4 of one room)
-    train_workers: 0               # processes fine-tuning strategies side by side (0: one per strategy up to one per core)
-    test_bag: ""                   # score every round on this bag from disk (run_graph.sh --rounds-every: BAG2)
-    source_test_bags: []           # source-domain bags every round is scored on (forgetting; run_graph.sh makes them)
-    source_replay: 0               # labelled source-domain frames every round also fine-tunes on (run_graph.sh --source-replay)
-    source_replay_bags: []         # the bags they are picked from, evenly (e.g. rooms the source model was trained on)
+    # raw (sensor_msgs/Image) or compressed (sensor_msgs/CompressedImage)
     color_transport: raw
+    # raw colour topic (rgb8 or bgr8)
     color_topic: /camera/color/image_raw
+    # compressed colour topic (jpeg or png)
     color_compressed_topic: /camera/color/image_raw/compressed
-    prediction_topic: /uda/labels/prediction
-    semantic_gt_topic: /camera/semantic/ground_truth
-    multiview_topic: /uda/labels/multiview
-    grid_topic: /uda/labels/refined/grid
-    informed_topic: /uda/labels/refined/informed
-    model_update_topic: /uda/model/update
-    model_chunks_topic: /uda/model/update/chunks  # the checkpoints' bytes, for segmentation nodes on other hosts
-    model_chunk_kb: 1024
-    sync_capacity: 30
-    label_timeout_s: 60.0
-    frame_grace_s: 5.0
-    torch_threads: 0
-    qos_depth: 10
-    qos_reliability: reliable
-    log_period_s: 10.0
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
+    on_time_jump: keep_map
+    # seconds of input without output after which the node logs that it is stalled, and why
     stall_s: 30.0
+    # subscription queue depth
+    qos_depth: 10
+    # reliable or best_effort (for camera drivers that publish best effort)
+    qos_reliability: reliable
+    # seconds between progress lines
+    log_period_s: 10.0
+    # run directory: report.json, report.md; state in RUN_DIR/trainer
+    run_dir: runs/graph
+    # source checkpoint every strategy is fine-tuned from (empty: the committed default)
+    model: ''
+    # Y* of the current model
+    prediction_topic: /uda/labels/prediction
+    # mono8 ground truth (evaluation only)
+    semantic_gt_topic: /camera/semantic/ground_truth
+    # Y^MC
+    multiview_topic: /uda/labels/multiview
+    # Y^IR grid
+    grid_topic: /uda/labels/refined/grid
+    # Y^IR informed
+    informed_topic: /uda/labels/refined/informed
+    # where new checkpoint paths are published
+    model_update_topic: /uda/model/update
+    # where new checkpoints' bytes go, in chunks (for segmentation nodes on other hosts)
+    model_chunks_topic: /uda/model/update/chunks
+    # bytes per chunk on model_chunks_topic, in KiB
+    model_chunk_kb: 1024
+    # messages buffered per topic while waiting for the rest of a frame
+    sync_capacity: 30
+    # a round trains once no label arrived for this long
+    label_timeout_s: 60.0
+    # after this long a round stops waiting for keyframes whose colour/Y* were never stored
+    frame_grace_s: 5.0
+    # score every round on this bag read from disk, with its rooms (an experiment's second walk, run_graph.sh --rounds-
+    # every: BAG2; empty: the test frames received so far)
+    test_bag: ''
+    # source-domain bags every round's models are also scored on, their frames pooled (forgetting: run_graph.sh makes
+    # them; empty: none)
+    source_test_bags: []
+    # labelled source-domain frames every round also fine-tunes on, against forgetting (0: none; picked evenly from
+    # source_replay_bags; run_graph.sh --source-replay)
+    source_replay: 0
+    # bags of labelled source-domain frames (e.g. rooms the source model was trained on) to rehearse with
+    source_replay_bags: []
+    # when the deployed strategy's model goes to the segmentation node: final (after the final round: the map takes Y*
+    # of the source model all along), every_round (later Y* come from adapted models: a self-training loop) or never
+    deploy: final
+    # torch intra-op threads (0: torch's default)
+    torch_threads: 0
 
 bag_player_node:
+# Plays a contract bag frame by frame (`bag` is required), marks its test split, starts the final round.
   ros__parameters:
-    rate: 0.0                      # real-time factor; 0 = as fast as the graph consumes (flow control)
-    test_rate: -1.0                # the test frames' (only evaluated); -1 = rate
+    # after the clock goes back (a bag played again, a new walk, a reset clock: every synced topic behind the frames
+    # matched): keep_map (go on with the map and keyframes) or reset_map (an empty map; earlier keyframes dropped); the
+    # same in every node (docs/ROBOT.md "Faults and restarts")
+    on_time_jump: keep_map
+    # contract bag to play (rosbag2 directory or .mcap)
+    bag: ''
+    # real-time factor (0: as fast as flow control allows)
+    rate: 0.0
+    # real-time factor of the test frames, which are only evaluated (-1: rate; 0: as fast as flow control allows)
+    test_rate: -1.0
+    # wait for the graph's acknowledgements of each frame
     flow_control: true
-    pause_for_rounds: false        # an experiment's lockstep: pause while a round trains (no round coalesced)
+    # pause while a round announced on /uda/round is not done (an experiment's lockstep: no round is coalesced)
+    pause_for_rounds: false
+    # seconds to wait for one frame's acknowledgements
     ack_timeout_s: 30.0
-    resend_attempts: 3             # an unacknowledged frame is sent again (e.g. a node restarted mid-run)
+    # times an unacknowledged frame is sent again (flow control), e.g. to a node restarted mid-run
+    resend_attempts: 3
+    # topics that must echo every frame's stamp
     wait_for: [/uda/labels/prediction]
+    # topics that must echo the stamp of frames with a pose
     wait_for_posed: [/uda/map/integrated]
-    wait_for_nodes: []             # run_graph.sh passes the nodes it started
+    # node names whose subscriptions must be up before playing (run_graph.sh passes the nodes it started)
+    wait_for_nodes: []
+    # seconds to wait for those nodes
     startup_timeout_s: 300.0
+    # pause after they are up, for DDS matching
     start_delay_s: 1.0
-    adapt_fraction: 0.8            # the last 20% of the frames are test frames, as in `uda-ros adapt`
-    test_bag: ""                   # cross-sequence protocol: test on this bag instead (run_graph.sh --test-bag)
+    # leading fraction of the frames that adapt; the rest test
+    adapt_fraction: 0.8
+    # second sequence to test on, played after the bag (then every frame of bag adapts), as `uda-ros adapt --test-bag`
+    # (run_graph.sh --test-bag)
+    test_bag: ''
+    # colour encoding: rgb8, bgr8, jpeg or png (lossy jpeg changes Y* against uda-ros adapt)
     color_format: rgb8
+    # depth encoding: 32FC1 (lossless) or 16UC1
     depth_encoding: 32FC1
+    # call /uda/adapt after the last frame
     adapt_at_end: true
+    # seconds between the last frame and /uda/adapt
     settle_s: 2.0
+    # seconds to wait for the /uda/adapt service
     adapt_timeout_s: 60.0
+    # run directory (progress in RUN_DIR/player)
+    run_dir: runs/graph
+    # skip the frames a previous run of this player already sent
     resume: true
+    # publisher queue depth
     qos_depth: 10
-    passes: 1                      # times the bag is played in a row; each later pass is a backward time jump
-    on_time_jump: keep_map         # the same in every node (docs/ROBOT.md "Faults and restarts")
+    # times the bag is played in a row; each pass after the first goes back in time, which the nodes handle as
+    # on_time_jump says (a resumed player resumes the first)
+    passes: 1
 
 bag_recorder_node:
 # Chosen topics into an MCAP rosbag2 directory, renamed into place when the node shuts down cleanly.

@@ -145,16 +145,11 @@ def test_trigger_calls_answer_or_say_why_not():
     assert time.monotonic() - t0 < 2.0
 
 
-def test_colour_transport_and_torch_threads_parameters(monkeypatch):
+def test_torch_threads_parameter(monkeypatch):
     import torch
 
-    from uda_ros.io import image_codec as codec
-    from uda_ros.nodes.parameters import color_input, set_torch_threads
+    from uda_ros.nodes.parameters import set_torch_threads
 
-    assert color_input("raw", "/c", "/c/compressed") == ("/c", codec.IMAGE)
-    assert color_input("compressed", "/c", "/c/compressed") == ("/c/compressed", codec.COMPRESSED_IMAGE)
-    with pytest.raises(InputError, match="^color_transport must be raw or compressed, got 'theora'$"):
-        color_input("theora", "/c", "/c/compressed")
     calls = []
     monkeypatch.setattr(torch, "set_num_threads", calls.append)
     set_torch_threads(0)

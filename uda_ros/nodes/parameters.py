@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -12,8 +11,6 @@ from rclpy.parameter import Parameter
 from rcl_interfaces.msg import ParameterDescriptor
 
 from uda_ros.errors import InputError
-from uda_ros.graph import faults
-from uda_ros.io import image_codec as codec
 
 P = TypeVar("P")
 
@@ -50,31 +47,6 @@ def declare_params(node: Node, params_cls: type[P]) -> P:
         return params_cls(**values)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-
-
-def declare_fields(node: Node, config_cls: type, descriptions: Mapping[str, str]) -> dict[str, Any]:
-    """One parameter per field of the dataclass config_cls named in descriptions, its default the field's
-    (so config/uda_ros.yaml, the CLI and the node share one home per default); returns {field: value}."""
-    defaults = config_cls()
-    return {name: declare_field(node, name, getattr(defaults, name), text) for name, text in descriptions.items()}
-
-
-def declare_faults(node: Node, names: tuple[str, ...] = tuple(faults.PARAMETERS)) -> faults.FaultConfig:
-    """The FaultConfig fields `names` as parameters (on_time_jump: the player, mapping, render, refine and trainer
-    nodes; stall_s: those that watch for stalls); the others keep their defaults."""
-    try:
-        return faults.FaultConfig(**declare_fields(node, faults.FaultConfig,
-                                                   {n: faults.PARAMETERS[n] for n in names}))
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-
-
-def color_input(transport: str, raw_topic: str, compressed_topic: str) -> tuple[str, str]:
-    """(topic, message type) of the colour a node subscribes to, from its color_transport parameter: raw
-    (sensor_msgs/Image on raw_topic) or compressed (sensor_msgs/CompressedImage on compressed_topic)."""
-    if transport not in ("raw", "compressed"):
-        raise InputError(f"color_transport must be raw or compressed, got {transport!r}")
-    return (raw_topic, codec.IMAGE) if transport == "raw" else (compressed_topic, codec.COMPRESSED_IMAGE)
 
 
 def set_torch_threads(threads: int) -> None:

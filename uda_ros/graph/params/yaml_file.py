@@ -22,7 +22,10 @@ from uda_ros.io.atomic import atomic_path
 SECTIONS = {
     "segmentation_node": "uda_ros.graph.params.segmentation:SegmentationParams",
     "mapping_node": "uda_ros.graph.params.mapping:MappingParams",
+    "render_node": "uda_ros.graph.params.render:RenderParams",
     "refine_node": "uda_ros.graph.params.refine:RefineParams",
+    "trainer_node": "uda_ros.graph.params.trainer:TrainerParams",
+    "bag_player_node": "uda_ros.graph.params.bag_player:BagPlayerParams",
     "bag_recorder_node": "uda_ros.graph.params.bag_recorder:BagRecorderParams",
     "pose_relay_node": "uda_ros.graph.params.pose_relay:PoseRelayParams",
     "foxglove_bridge_node": "uda_ros.graph.params.foxglove_bridge:FoxgloveBridgeParams",

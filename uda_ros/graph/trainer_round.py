@@ -280,6 +280,8 @@ class TrainedRound:
     keyframes: int
     #: The round's entry of report.json "rounds".
     entry: dict[str, Any]
+    #: The deployed strategy's checkpoint, its ONNX export beside it.
+    deployed: Path
 
 
 @dataclass(frozen=True)
@@ -325,6 +327,7 @@ class TrainerHooks:
     """How a graph round reports as it goes."""
 
     log: Callable[[str], None] = print
+    warn: Callable[[str], None] = print
     #: on_start(strategies, images) is called before fine-tuning and returns the per-batch progress callback.
     on_start: Callable[[Sequence[str], int], Callable[[str, int], None]] | None = None
 
@@ -332,7 +335,8 @@ class TrainerHooks:
 def train_round(rnd: Round, stores: TrainerStores, source_model, cfg: AdaptConfig, *, report: RoundReport,
                 scoring: RoundScoring = RoundScoring(), hooks: TrainerHooks = TrainerHooks(),
                 rehearsal: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> TrainedRound:
-    """Runs one graph round with pipeline.round.run_round and writes its report into report.dir.
+    """Runs one graph round with pipeline.round.run_round, exports the deployed strategy's checkpoint to ONNX and
+    writes the round's report into report.dir.
 
     Checkpoints go to the round's directory: one that exists is loaded instead of retrained, and an
     interrupted fine-tuning resumes. A continual ("previous") round fine-tunes the newest finished round's
@@ -380,4 +384,6 @@ def train_round(rnd: Round, stores: TrainerStores, source_model, cfg: AdaptConfi
         rounds = [*(e for e in record.entries() if e["round"] < rnd.index), entry]
         if len(rounds) > 1:
             outcome.report["rounds"] = rounds
-    return TrainedRound(outcome, outcome.write(report.dir, cfg.figure_rows), len(stamps), entry)
+    # The export before the report: a round whose report exists is complete, its X.onnx included.
+    deployed = deployed_checkpoint(outcome.checkpoints, cfg.strategy, hooks.warn)
+    return TrainedRound(outcome, outcome.write(report.dir, cfg.figure_rows), len(stamps), entry, deployed)

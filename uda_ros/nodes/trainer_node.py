@@ -35,7 +35,7 @@ from uda_ros.graph.progress import TrainingProgress, node_settings, stage_second
 from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.graph.trainer_collect import Collected, SourceDomain, TrainerFrames
 from uda_ros.graph.trainer_round import (RoundRecord, RoundReport, RoundScoring, TrainerHooks, TrainerStores,
-                                        complete_keyframes, deployed_checkpoint, publishes, round_sets, train_round)
+                                        complete_keyframes, publishes, round_sets, train_round)
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes.messages import (HEADER, FilePublisher, decode, json_object, latched_qos, ros_type, stamp_of,
                                     state_qos, stream_qos, string)
@@ -238,7 +238,8 @@ class TrainerNode(UdaNode[TrainerParams]):
                                    stage_timing=stage_seconds(progress),
                                    lost=int(progress.get("bag_player_node", {}).get("lost", 0))),
                 scoring=RoundScoring(self.sequence, self.test_bag, self.source_frames),
-                hooks=TrainerHooks(self.get_logger().info, self._start_training), rehearsal=self.rehearsal)
+                hooks=TrainerHooks(self.get_logger().info, self.get_logger().warning, self._start_training),
+                rehearsal=self.rehearsal)
         except Exception as exc:  # noqa: BLE001 - the node must survive a failed round and say why
             detail = str(exc) if isinstance(exc, (InputError, ValueError)) else traceback.format_exc()
             self.get_logger().error(f"round {rnd.index} failed: {detail}")
@@ -248,7 +249,7 @@ class TrainerNode(UdaNode[TrainerParams]):
                 write_json(self.run_dir / "failed.json", {"round": rnd.index, "error": str(exc)})
             return
         outcome = result.outcome
-        deployed = deployed_checkpoint(outcome.checkpoints, self.cfg.strategy, self.get_logger().warning)
+        deployed = result.deployed
         self.record.mark_done(rnd.index, deployed, outcome.checkpoints, result.report_path, result.entry)
         # The round before stays (a segmentation node may still be loading it); older ones go: disk stays bounded.
         if pruned := self.record.prune_checkpoints(before=rnd.index - 1):

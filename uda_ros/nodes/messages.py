@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from uda_ros.constants import NYU40_PALETTE, colorize
 from uda_ros.errors import InputError
 from uda_ros.graph import color_topic, rounds
+from uda_ros.graph.params import QOS_RELIABILITY
 from uda_ros.graph.transfer import ChunkHeader, split
 from uda_ros.io import image_codec as codec
 
@@ -150,7 +151,7 @@ class LabelPublisher:
 
 def stream_qos(depth: int = 10, reliability: str = "reliable") -> QoSProfile:
     """Per-frame topics. best_effort is needed to hear camera drivers that publish best effort."""
-    if reliability not in ("reliable", "best_effort"):
+    if reliability not in QOS_RELIABILITY:
         raise InputError(f"qos reliability must be reliable or best_effort, got {reliability!r}")
     policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=policy)

@@ -17,6 +17,8 @@ from uda_ros.graph.faults import PARAMETERS as FAULT_PARAMETERS
 from uda_ros.graph.faults import FaultConfig
 
 QOS_RELIABILITY = ("reliable", "best_effort")
+#: Every node's run_dir default: where a node started by hand, without `uda-ros graph`, keeps its state.
+RUN_DIR = "runs/graph"
 
 
 def param(default: Any, description: str) -> Any:

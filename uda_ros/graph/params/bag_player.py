@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from uda_ros.constants import TOPIC_PREDICTION
 from uda_ros.graph import TOPIC_MAP_INTEGRATED
-from uda_ros.graph.params import TimeJumpParams, param
+from uda_ros.graph.params import RUN_DIR, TimeJumpParams, param
 from uda_ros.io import image_codec as codec
 from uda_ros.pipeline.config import AdaptConfig
 
@@ -42,7 +42,7 @@ class BagPlayerParams(TimeJumpParams):
     adapt_at_end: bool = param(True, "call /uda/adapt after the last frame")
     settle_s: float = param(2.0, "seconds between the last frame and /uda/adapt")
     adapt_timeout_s: float = param(60.0, "seconds to wait for the /uda/adapt service")
-    run_dir: str = param("runs/graph", "run directory (progress in RUN_DIR/player)")
+    run_dir: str = param(RUN_DIR, "run directory (progress in RUN_DIR/player)")
     resume: bool = param(True, "skip the frames a previous run of this player already sent")
     qos_depth: int = param(10, "publisher queue depth")
     passes: int = param(1, "times the bag is played in a row; each pass after the first goes back in time, which "

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_POSE
 from uda_ros.graph import TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.graph.foxglove_view import LABEL_COLOR_TOPICS
-from uda_ros.graph.params import StreamParams, param
+from uda_ros.graph.params import RUN_DIR, StreamParams, param
 from uda_ros.graph.params.color import ColorInputParams
 
 
@@ -17,7 +17,7 @@ class FoxgloveBridgeParams(ColorInputParams, StreamParams):
 
     host: str = param("127.0.0.1", "address to serve on (127.0.0.1: this host only)")
     port: int = param(8765, "WebSocket port (0: any free port, logged)")
-    run_dir: str = param("runs/graph", "run directory whose RUN_DIR/status is served on /uda/progress; uda-ros graph "
+    run_dir: str = param(RUN_DIR, "run directory whose RUN_DIR/status is served on /uda/progress; uda-ros graph "
                                        "sets it")
     label_color_topics: tuple[str, ...] = param(tuple(LABEL_COLOR_TOPICS.values()), "rgb8 NYU40-palette label "
                                                 "topics (<label topic>/color) to serve")

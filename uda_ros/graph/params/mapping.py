@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from uda_ros.constants import TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_POSE, TOPIC_PREDICTION
-from uda_ros.graph.params import FaultParams, StreamParams, param
+from uda_ros.graph.params import RUN_DIR, FaultParams, StreamParams, param
 from uda_ros.mapping.config import MapConfig
 
 
@@ -17,7 +17,7 @@ class MappingParams(FaultParams, StreamParams):
     pose_topic: str = param(TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
     prediction_topic: str = param(TOPIC_PREDICTION, "Y* mono8 labels to fuse")
     camera_info_topic: str = param(TOPIC_CAMERA_INFO, "camera intrinsics (the latest is used)")
-    run_dir: str = param("runs/graph", "run directory (snapshot default: RUN_DIR/mapping/map.npz); uda-ros graph "
+    run_dir: str = param(RUN_DIR, "run directory (snapshot default: RUN_DIR/mapping/map.npz); uda-ros graph "
                                        "sets it")
     snapshot: str = param("", "map snapshot file (empty: RUN_DIR/mapping/map.npz), read by the render node, which "
                               "runs on this host")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from uda_ros.constants import (TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_INSTANCE_GT, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID,
                                TOPIC_REFINED_INFORMED)
-from uda_ros.graph.params import FaultParams, StreamParams, param
+from uda_ros.graph.params import RUN_DIR, FaultParams, StreamParams, param
 from uda_ros.graph.params.color import ColorInputParams
 from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig
 from uda_ros.refine.refine import RefineConfig
@@ -30,7 +30,7 @@ class RefineParams(ColorInputParams, FaultParams, StreamParams):
     grid_spacing: int = param(RefineConfig.grid_spacing, "grid prompt spacing d in pixels")
     min_area_frac: float = param(RefineConfig.min_area_frac, "informed prompts: smallest Y^MC component a, fraction "
                                                              "of the image")
-    run_dir: str = param("runs/graph", "run directory (keyframe cache in RUN_DIR/refine); uda-ros graph sets it")
+    run_dir: str = param(RUN_DIR, "run directory (keyframe cache in RUN_DIR/refine); uda-ros graph sets it")
     sync_capacity: int = param(30, "messages buffered per topic while waiting for the rest of a frame")
     queue_capacity: int = param(1000, "Y^MC images queued for refinement")
     color_labels: bool = param(True, "also publish the labels in the NYU40 palette (rgb8) on <label topic>/color "

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from uda_ros.constants import TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE
-from uda_ros.graph.params import FaultParams, StreamParams, param
+from uda_ros.graph.params import RUN_DIR, FaultParams, StreamParams, param
 from uda_ros.graph.rounds import KeyframeConfig, RoundConfig
 from uda_ros.mapping.config import RenderConfig
 
@@ -17,7 +17,7 @@ class RenderParams(StreamParams, FaultParams):
     pose_topic: str = param(TOPIC_POSE, "geometry_msgs/PoseStamped T_world_camera (optical frame)")
     camera_info_topic: str = param(TOPIC_CAMERA_INFO, "camera intrinsics (the latest is used)")
     multiview_topic: str = param(TOPIC_MULTIVIEW, "Y^MC mono8 per keyframe, stamped like the keyframe")
-    run_dir: str = param("runs/graph", "run directory (state in RUN_DIR/render)")
+    run_dir: str = param(RUN_DIR, "run directory (state in RUN_DIR/render)")
     snapshot: str = param("", "map snapshot to render from when the mapper's snapshot service does not answer "
                               "(empty: RUN_DIR/mapping/map.npz)")
     mc_fill: str = param(RenderConfig.fill, "Y^MC pixels without a map hit: nearest (the class of the nearest pixel "

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from uda_ros.constants import TOPIC_MODEL_UPDATE, TOPIC_PREDICTION
 from uda_ros.graph import TOPIC_MODEL_CHUNKS
-from uda_ros.graph.params import StreamParams, param
+from uda_ros.graph.params import RUN_DIR, StreamParams, param
 from uda_ros.graph.params.color import ColorInputParams
 from uda_ros.pipeline.config import AdaptConfig
 
@@ -17,7 +17,7 @@ class SegmentationParams(ColorInputParams, StreamParams):
 
     model: str = param("", "source checkpoint to start with (empty: the committed default model, or the paper's: "
                            "docs/ADAPTATION.md)")
-    run_dir: str = param("runs/graph", "run directory (progress in RUN_DIR/status); uda-ros graph sets it")
+    run_dir: str = param(RUN_DIR, "run directory (progress in RUN_DIR/status); uda-ros graph sets it")
     device: str = param(AdaptConfig.device, "torch device: cpu or cuda")
     prediction_topic: str = param(TOPIC_PREDICTION, "mono8 NYU40 prediction, same header as the colour image")
     model_update_topic: str = param(TOPIC_MODEL_UPDATE, "std_msgs/String checkpoint paths to hot-swap")

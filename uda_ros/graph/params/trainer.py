@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
                                TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_SEMANTIC_GT)
 from uda_ros.graph import TOPIC_MODEL_CHUNKS
-from uda_ros.graph.params import FaultParams, NodeParams, StreamParams, param
+from uda_ros.graph.params import RUN_DIR, FaultParams, NodeParams, StreamParams, param
 from uda_ros.graph.params.color import ColorInputParams
 from uda_ros.graph.trainer_round import publishes, round_sets
 from uda_ros.pipeline.config import AdaptConfig
@@ -53,7 +53,7 @@ class AdaptParams(dataclasses.make_dataclass(
 class TrainerParams(StreamParams, FaultParams, ColorInputParams, AdaptParams):
     """Collects the training pairs, fine-tunes per round, hands the deployed model over, writes the report."""
 
-    run_dir: str = param("runs/graph", "run directory: report.json, report.md; state in RUN_DIR/trainer")
+    run_dir: str = param(RUN_DIR, "run directory: report.json, report.md; state in RUN_DIR/trainer")
     model: str = param("", "source checkpoint every strategy is fine-tuned from (empty: the committed default)")
     prediction_topic: str = param(TOPIC_PREDICTION, "Y* of the current model")
     semantic_gt_topic: str = param(TOPIC_SEMANTIC_GT, "mono8 ground truth (evaluation only)")

@@ -70,6 +70,17 @@ def test_ir_3d_and_confidence_weighting_offline(tmp_path):
     assert report["config"]["instance_layer"]["merge_overlap"] == 0.8
 
 
+def test_ir_g3d_trains_on_grid_and_3d_labels(tmp_path):
+    bag = tmp_path / "tiny"
+    write_sim_bag(SimConfig(domain="target", seed=102, frames=12, width=160, height=120), bag)
+    run = tmp_path / "run"
+    assert main(["adapt", str(bag), "--epochs", "2", "--strategies", "pt,ir_g3d", "--out", str(run)]) == 0
+    report = json.loads((run / "report.json").read_text())
+    assert list(report["adapted"]) == ["pt", "ir_g3d"]
+    assert set(report["pseudo_labels"]) == {"pt", "mc", "ir_g", "ir_3d"}  # the two sets it trains on, made
+    assert "ir_3d" in report["coverage"]
+
+
 def test_bad_bag_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["adapt", str(tmp_path / "missing"), "--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

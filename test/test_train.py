@@ -17,7 +17,7 @@ from uda_ros.frames import CameraIntrinsics, Frame
 from uda_ros.models.checkpoint import load_checkpoint
 from uda_ros.models.registry import DEFAULT_MODEL, INPUT_MEAN, INPUT_STD, build_model
 from uda_ros.pipeline.parallel_finetune import Hooks, auto_workers, finetune_strategies
-from uda_ros.pipeline.config import AdaptConfig, epochs_for
+from uda_ros.pipeline.config import AdaptConfig, epochs_for, label_sets_needed, needs_instances
 from uda_ros.pipeline.stages import FinetuneData, strategy_dataset
 from uda_ros.train import pretrain as pretrain_module
 from uda_ros.train.datasets import LabeledImages, labeled_arrays
@@ -215,6 +215,9 @@ def test_paper_finetuning_settings():
     assert (cfg.lr, cfg.batch_size, cfg.epochs, cfg.loss) == (1e-5, 4, 10, "ce")
     assert epochs_for("ir_gi", cfg.epochs) == 5
     assert epochs_for("mc", 2) == 2
+    assert epochs_for("ir_g3d", cfg.epochs) == 5 and epochs_for("ir_3d", cfg.epochs) == 10  # two sets: half
+    assert label_sets_needed(["ir_g3d"]) == ["ir_g"] and needs_instances(["pt", "ir_g3d"])
+    assert not needs_instances(["pt", "mc", "ir_gi"])
     train_cfg = TrainConfig(lr=cfg.lr, batch_size=cfg.batch_size, epochs=cfg.epochs)
     assert cfg.freeze_batchnorm and not train_cfg.freeze_batchnorm and train_cfg.schedule == "constant"  # fine-tuning only
     with pytest.raises(InputError, match="schedule"):

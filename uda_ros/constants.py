@@ -66,5 +66,6 @@ FRAME_ID_CAMERA = "camera_color_optical_frame"
 
 #: Adaptation strategies in report order (docs/CONTRACT.md section 4): the paper's five, run by default.
 STRATEGIES: tuple[str, ...] = ("pt", "mc", "ir_g", "ir_i", "ir_gi")
-#: Strategies run only when asked for: IR_3D trains on Y^IR3D, the 3D instance layer's labels.
-OPTIONAL_STRATEGIES: tuple[str, ...] = ("ir_3d",)
+#: Strategies run only when asked for: IR_3D trains on Y^IR3D, the 3D instance layer's labels; IR_G3D on Y^IR grid
+#: and Y^IR3D, IR_GI's two-set recipe with the 3D layer's labels in place of the informed ones.
+OPTIONAL_STRATEGIES: tuple[str, ...] = ("ir_3d", "ir_g3d")

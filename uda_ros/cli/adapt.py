@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--voxel-size", type=float, default=D.voxel_size,
                    help=f"TSDF voxel size in metres (default {D.voxel_size:g})")
     p.add_argument("--strategies", default=",".join(D.strategies),
-                   help="comma list from " + ",".join(STRATEGIES + OPTIONAL_STRATEGIES) + f" (default {','.join(D.strategies)}; ir_3d trains on the 3D instance layer's labels)")
+                   help="comma list from " + ",".join(STRATEGIES + OPTIONAL_STRATEGIES) + f" (default {','.join(D.strategies)}; ir_3d trains on the 3D instance layer's labels, ir_g3d on grid + those)")
     p.add_argument("--segmenter", choices=SEGMENTERS, default=D.segmenter,
                    help=f"promptable instance segmenter for refinement (default {D.segmenter}: no weights)")
     p.add_argument("--sam-checkpoint", type=Path, help="Ultralytics SAM/SAM2/MobileSAM checkpoint for --segmenter sam")

@@ -26,7 +26,7 @@ from uda_ros.frames import Frame
 from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.split import adapt_count
 from uda_ros.io.topics import BagTopics
-from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig, label_sets_needed
+from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig, label_sets_needed, needs_instances
 from uda_ros.pipeline.round import EvalFrames, ReportContext, RoundData, RoundOutcome, round_provenance, run_round
 from uda_ros.pipeline.stages import build_segmenter, instance_masker, make_refiners
 
@@ -232,7 +232,7 @@ def _label_pass(run: AdaptRun, bags: _Bags, tsdf, y_stars: list[np.ndarray], clo
 
     cfg, reader = run.config, bags.reader
     refined = label_sets_needed(cfg.strategies)
-    instances = "ir_3d" in cfg.strategies
+    instances = needs_instances(cfg.strategies)
     seg = (build_segmenter(cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint, device=cfg.device)
            if refined or instances else None)
     refiners = make_refiners(refined, cfg.segmenter, refine=cfg.refine, seg=seg)

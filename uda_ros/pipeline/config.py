@@ -18,7 +18,9 @@ from uda_ros.refine.refine import RefineConfig
 
 #: Which pseudo-label sets each strategy trains on (pt trains on nothing).
 TRAINING_LABELS: dict[str, tuple[str, ...]] = {"mc": ("mc",), "ir_g": ("ir_g",), "ir_i": ("ir_i",),
-                                                "ir_gi": ("ir_g", "ir_i"), "ir_3d": ("ir_3d",)}
+                                                "ir_gi": ("ir_g", "ir_i"), "ir_3d": ("ir_3d",), "ir_g3d": ("ir_g", "ir_3d")}
+#: The 3D instance layer's label set (Y^IR3D), made when a strategy trains on it.
+INSTANCE_SET = "ir_3d"
 #: Refined label sets and the prompting strategy that makes each.
 REFINED_SETS = {"ir_g": "grid", "ir_i": "informed"}
 SEGMENTERS = ("geometric", "sam", "oracle")
@@ -34,9 +36,14 @@ def label_sets_needed(strategies) -> list[str]:
     return [n for n in REFINED_SETS if n in wanted]
 
 
+def needs_instances(strategies) -> bool:
+    """Whether training `strategies` needs Y^IR3D, so the 3D instance layer."""
+    return any(INSTANCE_SET in TRAINING_LABELS.get(s, ()) for s in strategies)
+
+
 def epochs_for(strategy: str, epochs: int) -> int:
-    """IR_GI sees every image twice per epoch (once per label set), so it runs half the epochs."""
-    return max(1, epochs // 2) if strategy == "ir_gi" else epochs
+    """A strategy of two label sets (IR_GI, IR_G3D) sees every image twice per epoch, so it runs half the epochs."""
+    return max(1, epochs // 2) if len(TRAINING_LABELS.get(strategy, ())) > 1 else epochs
 
 
 @dataclass(frozen=True)
@@ -85,8 +92,8 @@ class AdaptConfig:
         unknown = [s for s in self.strategies if s not in known]
         if unknown or not self.strategies:
             raise InputError(f"strategies: unknown or empty '{','.join(unknown)}' (choose from {','.join(known)})")
-        if self.strategy not in STRATEGIES or self.strategy == "pt":
-            raise InputError(f"strategy: {self.strategy!r} cannot be deployed (choose from mc, ir_g, ir_i, ir_gi)")
+        if self.strategy not in TRAINING_LABELS:
+            raise InputError(f"strategy: {self.strategy!r} cannot be deployed (choose from {', '.join(TRAINING_LABELS)})")
         check_all({
             f"voxel size must be > 0, got {self.voxel_size}": self.voxel_size > 0,
             f"epochs must be >= 1, got {self.epochs}": self.epochs >= 1,

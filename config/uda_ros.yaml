@@ -126,6 +126,16 @@ render_node:
     min_translation_m: 0.0
     # ... or this much rotation (0: off)
     min_rotation_deg: 0.0
+    # lift the refine node's masks of each round's keyframes into a 3D instance layer and publish Y^IR3D (strategies
+    # ir_3d, ir_g3d: uda-ros graph sets it)
+    instance_layer: false
+    # the refine node's mask images, with instance_layer
+    masks_topic: /uda/labels/refined/masks
+    # Y^IR3D mono8 per keyframe, with instance_layer
+    instance3d_topic: /uda/labels/refined/instance3d
+    # with instance_layer: a round paints Y^IR3D once no mask image came for this long (a keyframe without masks keeps
+    # its Y^MC)
+    masks_timeout_s: 120.0
     # seconds to wait for the mapper's snapshot
     snapshot_timeout_s: 60.0
     # seconds to wait for the trainer to collect a round
@@ -170,6 +180,11 @@ refine_node:
     informed_topic: /uda/labels/refined/informed
     # refined sets to produce: ir_g (grid), ir_i (informed)
     label_sets: [ir_g, ir_i]
+    # also publish the informed prompts' masks of every Y^MC on masks_topic, for the render node's 3D instance layer
+    # (strategies ir_3d, ir_g3d: uda-ros graph sets it)
+    instance_masks: false
+    # mono16 mask images (k = mask k, 0 = none) per keyframe
+    masks_topic: /uda/labels/refined/masks
     # promptable segmenter: geometric (no weights), sam (sam_checkpoint) or oracle (instance ground truth)
     segmenter: geometric
     # Ultralytics SAM checkpoint for segmenter sam
@@ -192,7 +207,7 @@ refine_node:
 trainer_node:
 # Collects the training pairs, fine-tunes per round, hands the deployed model over, writes the report.
   ros__parameters:
-    # strategy whose model the segmentation node gets (when `deploy` says): mc, ir_g, ir_i, ir_gi
+    # strategy whose model the segmentation node gets (when `deploy` says): mc, ir_g, ir_i, ir_gi, ir_3d, ir_g3d
     strategy: ir_gi
     # strategies trained (pt: the source model as is) and evaluated in every round (report.json)
     strategies: [pt, mc, ir_g, ir_i, ir_gi]
@@ -251,6 +266,8 @@ trainer_node:
     grid_topic: /uda/labels/refined/grid
     # Y^IR informed
     informed_topic: /uda/labels/refined/informed
+    # Y^IR3D (strategies ir_3d, ir_g3d)
+    instance3d_topic: /uda/labels/refined/instance3d
     # where new checkpoint paths are published
     model_update_topic: /uda/model/update
     # where new checkpoints' bytes go, in chunks (for segmentation nodes on other hosts)
@@ -346,9 +363,10 @@ bag_recorder_node:
     # /uda/map/mesh to record the mesh, which makes the mapper build one every mesh_period_s (CPU it otherwise spends on
     # mapping)
     topics: [/uda/labels/prediction, /uda/labels/multiview, /uda/labels/refined/grid, /uda/labels/refined/informed,
-             /uda/labels/multiview/confidence, /uda/model/update, /uda/labels/prediction/color,
-             /uda/labels/multiview/color, /uda/labels/refined/grid/color, /uda/labels/refined/informed/color,
-             /camera/pose, /uda/round/status, /diagnostics]
+             /uda/labels/refined/instance3d, /uda/labels/multiview/confidence, /uda/model/update,
+             /uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
+             /uda/labels/refined/informed/color, /uda/labels/refined/instance3d/color, /camera/pose, /uda/round/status,
+             /diagnostics]
     # subscription queue depth (recording should not lose messages)
     qos_depth: 1000
     # MCAP chunk compression: none or zstd (run_graph.sh --record-compression zstd)

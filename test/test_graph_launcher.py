@@ -85,6 +85,31 @@ def test_rounds_options_set_the_render_and_trainer_parameters_and_make_the_exper
     assert params_of(p.args["foxglove_bridge_node"])[-1] == "port:=9000"
 
 
+def test_strategies_that_train_on_y_ir3d_turn_the_instance_layer_on_in_the_refine_and_render_nodes(tmp_path, bag,
+                                                                                                   env):
+    def flags(p: Plan) -> list[str]:
+        return [a for n in ("refine_node", "render_node") for a in params_of(p.args[n])[1:]]
+
+    p = plan(GraphOptions(bag=bag, out=tmp_path / "a", strategies=("pt", "mc", "ir_3d")), LauncherParams(), env,
+             no_bags)
+    assert params_of(p.args["trainer_node"])[1:] == ["strategies:=[pt,mc,ir_3d]"]
+    assert flags(p) == ["instance_masks:=true", "instance_layer:=true"]
+    assert flags(plan(GraphOptions(bag=bag, out=tmp_path / "b"), LauncherParams(), env, no_bags)) == []
+    # The trainer's parameters as the run sets them: a -p, or the parameter file's.
+    deployed = plan(GraphOptions(bag=bag, out=tmp_path / "c", params=("trainer_node:strategy:=ir_g3d",)),
+                    LauncherParams(), env, no_bags)
+    assert flags(deployed) == ["instance_masks:=true", "instance_layer:=true"]
+    config = tmp_path / "params.yaml"
+    config.write_text("trainer_node:\n  ros__parameters:\n    strategies: [pt, ir_g3d]\n")
+    assert flags(plan(GraphOptions(bag=bag, out=tmp_path / "d", config=config), LauncherParams(), env, no_bags)) == [
+        "instance_masks:=true", "instance_layer:=true"]
+    robot = plan(GraphOptions(bag=bag, out=tmp_path / "e", nodes="robot", domain="7", peers="10.0.0.2",
+                              strategies=("pt", "ir_3d")), LauncherParams(), env, no_bags)
+    assert flags(robot) == ["instance_masks:=true", "instance_layer:=true"]  # the other host's trainer: same options
+    with pytest.raises(InputError, match="unknown or empty 'ir_4d'"):
+        GraphOptions(bag=bag, strategies=("pt", "ir_4d"))
+
+
 def test_a_graph_over_two_hosts_needs_a_shared_domain_and_a_way_to_the_other_host(tmp_path, bag, env):
     with pytest.raises(InputError, match="share a domain"):
         plan(GraphOptions(nodes="trainer", out=tmp_path / "t"), LauncherParams(), env, no_bags)

@@ -12,8 +12,8 @@ from uda_ros.frames import CameraIntrinsics
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.keep_latest import KeepLatest
 from uda_ros.errors import InputError
-from uda_ros.graph.rounds import (MC_CONFIDENCE, MC_HIT, KeyframeConfig, KeyframeSelector, Round, RoundConfig,
-                                  RoundScheduler, SequenceInfo, rotation_deg)
+from uda_ros.graph.rounds import (INSTANCE_HIT, MC_CONFIDENCE, MC_HIT, KeyframeConfig, KeyframeSelector, Round,
+                                  RoundConfig, RoundScheduler, SequenceInfo, rotation_deg)
 from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes, gather_round, round_sets
 from uda_ros.pipeline.config import AdaptConfig
 from uda_ros.graph.sync import (REJECT_AHEAD, REJECT_DUPLICATE, REJECT_LATE, REJECT_UNSTAMPED, ExactStampSync,
@@ -397,6 +397,7 @@ def test_round_strategies_and_label_sets():
     cfg = AdaptConfig(strategy="ir_g", strategies=("pt", "mc", "ir_gi"))
     assert cfg.round_strategies() == ("pt", "mc", "ir_gi", "ir_g")
     assert cfg.label_sets() == ["mc", "ir_g", "ir_i"]
+    assert AdaptConfig(strategy="ir_g3d", strategies=("pt",)).label_sets() == ["mc", "ir_g", "ir_3d"]
     with pytest.raises(InputError, match="cannot be deployed"):
         AdaptConfig(strategy="pt")
     with pytest.raises(InputError, match="unknown"):
@@ -529,8 +530,25 @@ def test_gather_round_reads_confidence_when_weighting_by_it_and_needs_it_of_ever
     stamps, data = gather_round(rnd, frames, labels, cfg, log=lambda s: None)
     assert stamps == [1] and list(data.label_sets) == ["pt", "mc"]
     assert data.confidence[0].tolist() == [[255, 0], [128, 40]]
-    with pytest.raises(InputError, match="ir_3d runs offline only"):
-        round_sets(AdaptConfig(strategies=("pt", "ir_3d")))
+    assert round_sets(AdaptConfig(strategy="ir_3d", strategies=("pt",))) == ["mc", "ir_3d"]  # Y^IR3D from the render node
+    assert round_sets(AdaptConfig(strategy="mc", strategies=("pt", "ir_g3d"))) == ["mc", "ir_g", "ir_3d"]
+
+
+def test_gather_round_reads_y_ir3d_and_the_pixels_instances_painted(tmp_path):
+    frames, labels = FrameStore(tmp_path / "frames"), FrameStore(tmp_path / "labels")
+    for stamp in (1, 2):
+        frames.put_many(stamp, {"rgb": np.zeros((2, 2, 3), np.uint8), "pt": np.ones((2, 2), np.uint8)})
+        labels.put_many(stamp, {"mc": np.full((2, 2), 3, np.uint8), "ir_3d": np.full((2, 2), 5, np.uint8),
+                                INSTANCE_HIT: np.array([[1, 0], [0, 0]], np.uint8)})
+    cfg = AdaptConfig(strategy="ir_3d", strategies=("pt", "ir_3d"))
+    stamps, data = gather_round(Round(0, (1, 2), False), frames, labels, cfg, log=lambda s: None)
+    assert stamps == [1, 2] and list(data.label_sets) == ["pt", "mc", "ir_3d"]
+    assert data.label_sets["ir_3d"][0].tolist() == [[5, 5], [5, 5]]
+    assert [h.tolist() for h in data.instance_hits] == [[[True, False], [False, False]]] * 2
+    labels.drop(2)
+    labels.put_many(2, {"mc": np.full((2, 2), 3, np.uint8), "ir_3d": np.full((2, 2), 5, np.uint8)})
+    _, data = gather_round(Round(0, (1, 2), False), frames, labels, cfg, log=lambda s: None)
+    assert data.instance_hits == []  # one keyframe without its painted pixels: no coverage.ir_3d rather than a wrong one
 
 
 def test_gather_round_leaves_out_unposed_keyframes_and_reads_hit_masks(tmp_path):

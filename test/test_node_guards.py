@@ -253,8 +253,8 @@ def test_a_bad_trainer_parameter_ends_the_node_with_one_line_and_exit_2(tmp_path
 
 @pytest.mark.ros
 @pytest.mark.parametrize("param, message", [
-    ("strategies:=[pt,ir_3d]", "error: strategies: ir_3d runs offline only (uda-ros adapt); the node graph has no "
-                               "instance layer yet"),
+    ("strategies:=[pt,ir_4d]", "error: strategies: unknown or empty 'ir_4d' (choose from "
+                               "pt,mc,ir_g,ir_i,ir_gi,ir_3d,ir_g3d)"),
     ("pseudo_weight:=entropy", "error: pseudo weight: unknown 'entropy' (choose from none, confidence)")])
 def test_a_trainer_given_what_the_graph_cannot_train_ends_with_one_line_and_exit_2(tmp_path, param, message):
     proc = subprocess.run([sys.executable, "-m", "uda_ros.nodes.trainer_node", "--ros-args", "-p", param,

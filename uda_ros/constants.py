@@ -59,6 +59,7 @@ TOPIC_MULTIVIEW = "/uda/labels/multiview"
 TOPIC_MULTIVIEW_CONFIDENCE = "/uda/labels/multiview/confidence"
 TOPIC_REFINED_GRID = "/uda/labels/refined/grid"
 TOPIC_REFINED_INFORMED = "/uda/labels/refined/informed"
+TOPIC_REFINED_INSTANCE3D = "/uda/labels/refined/instance3d"
 TOPIC_MODEL_UPDATE = "/uda/model/update"
 
 FRAME_ID_MAP = "map"

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from uda_ros.cli.argtypes import strategy_list
 from uda_ros.constants import LOSSES, OPTIONAL_STRATEGIES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.mapping.config import MC_FILL_MODES
@@ -23,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test-bag", type=Path, help="second sequence to test on (default: last 20%% of BAG)")
     p.add_argument("--voxel-size", type=float, default=D.voxel_size,
                    help=f"TSDF voxel size in metres (default {D.voxel_size:g})")
-    p.add_argument("--strategies", default=",".join(D.strategies),
+    p.add_argument("--strategies", type=strategy_list, default=D.strategies,
                    help="comma list from " + ",".join(STRATEGIES + OPTIONAL_STRATEGIES) + f" (default {','.join(D.strategies)}; ir_3d trains on the 3D instance layer's labels, ir_g3d on grid + those)")
     p.add_argument("--segmenter", choices=SEGMENTERS, default=D.segmenter,
                    help=f"promptable instance segmenter for refinement (default {D.segmenter}: no weights)")
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         if not torch.cuda.is_available():
             raise InputError("--device cuda: no CUDA device is available")
     config = AdaptConfig(
-        voxel_size=args.voxel_size, strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
+        voxel_size=args.voxel_size, strategies=args.strategies,
         segmenter=args.segmenter, sam_checkpoint=args.sam_checkpoint, epochs=args.epochs, device=args.device,
         seed=args.seed, freeze_batchnorm=args.batchnorm == "frozen", train_workers=args.train_workers,
         mc_fill=args.mc_fill, loss=args.loss, pseudo_weight=args.pseudo_weight,

@@ -38,3 +38,8 @@ def parse_size(text: str) -> tuple[int, int]:
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
     return w, h
+
+
+def strategy_list(text: str) -> tuple[str, ...]:
+    """'pt,mc,ir_3d' -> ("pt", "mc", "ir_3d"); AdaptConfig checks the names."""
+    return tuple(s.strip() for s in text.split(",") if s.strip())

@@ -1,6 +1,6 @@
 """`uda-ros graph`: run the node graph on a bag until the adaptation round(s) are done (uda_ros/graph/launcher.py).
 
-    uda-ros graph BAG [--test-bag BAG2] [--rounds-every N [--replay M] [--continual previous|cumulative]]
+    uda-ros graph BAG [--test-bag BAG2] [--strategies LIST] [--rounds-every N [--replay M] [--continual previous|cumulative]]
                       [--source-replay K] [--record OUTBAG [--record-compression zstd]] [--config FILE]
                       [--name NAME] [--out RUNDIR] [--timeout SECONDS] [--resume] [--quiet] [--foxglove [PORT]]
                       [--pose-relay] [--nodes all|trainer|robot|NODE,...] [--domain ID] [--discovery RANGE]
@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from uda_ros.cli.argtypes import non_negative_int, positive, positive_int
+from uda_ros.cli.argtypes import non_negative_int, positive, positive_int, strategy_list
 from uda_ros.errors import InputError
 from uda_ros.graph.launcher import DEFAULT_CONFIG, GraphOptions, LauncherParams, launch
 from uda_ros.graph.rounds import CONTINUAL_MODES
@@ -48,6 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a round every N keyframes while mapping (and the final one), continual: each fine-tunes the "
                    "round before's models on its new keyframes plus a replay memory; every round's models are scored "
                    "on BAG2 and on the forgetting set (held-out source rooms; config/uda_ros.yaml graph_launcher)")
+    p.add_argument("--strategies", type=strategy_list, metavar="LIST",
+                   help="strategies the trainer fine-tunes and reports, comma list (default: trainer_node's "
+                   "strategies); with ir_3d or ir_g3d the refine and render nodes also make Y^IR3D")
     p.add_argument("--replay", type=non_negative_int, metavar="M",
                    help="with --rounds-every: earlier keyframes replayed per round, balanced over the rooms "
                    "(default: render_node's replay; 0: none)")
@@ -100,7 +103,8 @@ def options(args: argparse.Namespace) -> GraphOptions:
                         record_compression=args.record_compression, config=args.config, name=args.name,
                         out=args.out, timeout=args.timeout, resume=args.resume, quiet=args.quiet,
                         foxglove=args.foxglove, pose_relay=args.pose_relay, nodes=args.nodes, domain=args.domain,
-                        discovery=args.discovery, peers=args.peers, params=tuple(args.params))
+                        discovery=args.discovery, peers=args.peers, params=tuple(args.params),
+                        strategies=args.strategies)
 
 
 def run(args: argparse.Namespace) -> int:

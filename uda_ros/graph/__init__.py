@@ -16,6 +16,12 @@ TOPIC_ROUND = "/uda/round"
 #: sensor_msgs/Image mono8 per keyframe of a round, stamped like its Y^MC: 1 where the Y^MC pixel came
 #: from a real map hit, 0 where it was filled (report.json coverage.mc_hit).
 TOPIC_MULTIVIEW_HIT = "/uda/labels/multiview/hit"
+#: sensor_msgs/Image mono16 per keyframe of a round, from the refine node when the instance layer is on: the informed
+#: prompts' disjoint masks (k = mask k, 0 = none; instance_layer.mask_image), which the render node lifts into 3D.
+TOPIC_REFINED_MASKS = "/uda/labels/refined/masks"
+#: sensor_msgs/Image mono8 per keyframe, stamped like its Y^IR3D: 1 where a 3D instance painted the pixel
+#: (report.json coverage.ir_3d).
+TOPIC_INSTANCE3D_HIT = "/uda/labels/refined/instance3d/hit"
 #: std_msgs/String JSON, latched: the trainer's state of the latest round (collecting, training, done).
 TOPIC_ROUND_STATUS = "/uda/round/status"
 #: std_msgs/Header per synced frame from the mapper: frame_id "integrated" or "skipped" (flow control).

@@ -42,6 +42,7 @@ from uda_ros.graph import progress
 from uda_ros.graph.rounds import RoundConfig
 from uda_ros.io import outputs
 from uda_ros.io.bag_writer import COMPRESSIONS
+from uda_ros.pipeline.config import AdaptConfig, needs_instances
 from uda_ros.sim.seeds import SOURCE_EVAL_SEEDS, SOURCE_TRAIN_SEEDS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -137,8 +138,11 @@ class GraphOptions:
     discovery: str | None = None
     peers: str | None = None
     params: tuple[str, ...] = ()  # NODE:PARAM:=VALUE
+    strategies: tuple[str, ...] | None = None  # the trainer's (None: its parameter's)
 
     def __post_init__(self) -> None:
+        if self.strategies is not None:
+            AdaptConfig(strategies=self.strategies)  # InputError, one line, for an unknown strategy
         for spec in self.params:
             node, sep, rest = spec.partition(":")
             if not sep or ":=" not in rest:
@@ -291,6 +295,14 @@ def plan(opts: GraphOptions, policy: LauncherParams, base_env: Mapping[str, str]
                               policy.rehearsal_frames(opts.source_replay), policy.rehearsal_frame_period_s)
         params["trainer_node"][:0] = [f"source_replay:={opts.source_replay}",
                                       f"source_replay_bags:=[{','.join(map(str, rehearsal))}]"]
+    if opts.strategies is not None and p.has("trainer_node"):
+        params["trainer_node"].append(f"strategies:=[{','.join(opts.strategies)}]")
+    if needs_instances((*node_parameter(opts, "trainer_node", "strategies", AdaptConfig.strategies),
+                        node_parameter(opts, "trainer_node", "strategy", AdaptConfig.strategy))):
+        # Y^IR3D: the refine node sends each keyframe's masks, the render node (beside the map) lifts them into 3D.
+        for node, flag in (("refine_node", "instance_masks"), ("render_node", "instance_layer")):
+            if p.has(node):
+                params[node].append(f"{flag}:=true")
     for spec in opts.params:  # after the options' own, so that they win
         node, _, param = spec.partition(":")
         params.setdefault(node, []).append(param)
@@ -312,6 +324,24 @@ def plan(opts: GraphOptions, policy: LauncherParams, base_env: Mapping[str, str]
             args += ["-p", f"port:={opts.foxglove}"]
         p.args[node] = args
     return p
+
+
+def node_parameter(opts: GraphOptions, node: str, name: str, default: Any) -> Any:
+    """A node's parameter as the run will set it: --strategies for the trainer's strategies, else the last -p for
+    it, else the parameter file's, else `default` (a node on another host gets the same from the same options)."""
+    if (node, name) == ("trainer_node", "strategies") and opts.strategies is not None:
+        return opts.strategies
+    for spec in reversed(opts.params):
+        at, _, rest = spec.partition(":")
+        key, _, value = rest.partition(":=")
+        if (at, key) == (node, name):
+            return yaml.safe_load(value)
+    try:
+        data = yaml.safe_load(Path(opts.config).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return default  # run_directory() has said what is wrong with the file
+    section = data.get(node, {}).get("ros__parameters", {}) if isinstance(data, dict) else {}
+    return section.get(name, default) if isinstance(section, dict) else default
 
 
 def sim_source_bags(directory: Path, seeds: Sequence[int], frames: int, period: float) -> list[Path]:

@@ -84,7 +84,8 @@ class TrainingProgress:
 
 #: `uda-ros adapt`'s timing stages that the graph's nodes time: stage -> (node, its status field).
 STAGE_SECONDS = {"segment": ("segmentation_node", "segment_s"), "integrate": ("mapping_node", "integrate_s"),
-                 "render": ("render_node", "render_s"), "refine": ("refine_node", "refine_s")}
+                 "render": ("render_node", "render_s"), "refine": ("refine_node", "refine_s"),
+                 "instances": ("render_node", "instances_s")}
 
 
 def stage_seconds(progress: dict[str, dict[str, Any]]) -> dict[str, float]:
@@ -97,11 +98,16 @@ def stage_seconds(progress: dict[str, dict[str, Any]]) -> dict[str, float]:
 #: field -> the node whose status reports it.
 NODE_SETTINGS = {"segmenter": "refine_node", "grid_spacing": "refine_node", "min_area_frac": "refine_node",
                  "mc_fill": "render_node"}
+#: ... and those a node reports only when it has them (the instance layer's rules, when it is on).
+OPTIONAL_NODE_SETTINGS = {"instance_layer": "render_node"}
 
 
 def node_settings(progress: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """What the other nodes were run with (segmenter, refinement, Y^MC fill), "unknown" where not reported."""
-    return {name: progress.get(node, {}).get(name, "unknown") for name, node in NODE_SETTINGS.items()}
+    """What the other nodes were run with (segmenter, refinement, Y^MC fill), "unknown" where not reported, and
+    the optional settings that were reported."""
+    return {**{name: progress.get(node, {}).get(name, "unknown") for name, node in NODE_SETTINGS.items()},
+            **{name: progress[node][name] for name, node in OPTIONAL_NODE_SETTINGS.items()
+               if name in progress.get(node, {})}}
 
 
 def _duration(seconds: float) -> str:

@@ -86,6 +86,8 @@ CONTINUAL_MODES: tuple[str, ...] = ("previous", "cumulative")
 MC_HIT = "mc_hit"
 #: Label-store name of the render node's per-keyframe confidence image (RenderResult.confidence, 0..255).
 MC_CONFIDENCE = "mc_confidence"
+#: Label-store name of the pixels a 3D instance painted in a keyframe's Y^IR3D (graph/instance_round.py).
+INSTANCE_HIT = "instance_hit"
 ROUND_MODES: tuple[str, ...] = ("end_of_sequence", "every_n_keyframes")
 
 

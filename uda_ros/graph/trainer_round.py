@@ -25,11 +25,11 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.graph.frame_store import FrameStore
-from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
+from uda_ros.graph.rounds import INSTANCE_HIT, MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
 from uda_ros.mapping.config import MapConfig
 from uda_ros.models.onnx_export import export_beside, onnx_path
-from uda_ros.pipeline.config import AdaptConfig
+from uda_ros.pipeline.config import INSTANCE_SET, AdaptConfig
 from uda_ros.pipeline.parallel_finetune import Hooks
 from uda_ros.pipeline.round import EvalFrames, ReportContext, RoundCheckpoints, RoundData, RoundOutcome, run_round
 
@@ -119,9 +119,6 @@ def _index(round_dir: Path) -> int:
 def round_sets(cfg: AdaptConfig) -> list[str]:
     """What a round needs per keyframe besides colour and Y*: the pseudo-label sets, and the confidence
     images when fine-tuning weighs by them (a keyframe without one is incomplete, as without Y^MC)."""
-    if "ir_3d" in cfg.round_strategies():
-        raise InputError("strategies: ir_3d runs offline only (uda-ros adapt); the node graph has no instance "
-                         "layer yet")
     return [*cfg.label_sets(), *([MC_CONFIDENCE] if cfg.pseudo_weight == "confidence" else [])]
 
 
@@ -200,16 +197,26 @@ def gather_round(rnd: Round, frames: FrameStore, labels: FrameStore, cfg: AdaptC
             f"(first: {skipped[0]})")
     log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete and posed "
         f"({', '.join(['pt', *sets])}; {len(unposed)} without pose)")
-    hits: list[np.ndarray | None] = []
-    for s, rgb in zip(stamps, images, strict=True):  # the render node's masks: Y^MC pixels from a real map hit
-        hit = labels.get(s, MC_HIT) if labels.has(s, MC_HIT) else None
+    hits = _hit_masks(rnd, stamps, images, labels, MC_HIT, log)  # Y^MC pixels from a real map hit
+    # The pixels a 3D instance painted, when Y^IR3D is made (all of a round's, or coverage.ir_3d is left out).
+    painted = _hit_masks(rnd, stamps, images, labels, INSTANCE_HIT, log) if INSTANCE_SET in sets else []
+    confidence = label_sets.pop(MC_CONFIDENCE, [])
+    return stamps, RoundData(images, label_sets, gts, hits=hits, confidence=confidence,
+                             instance_hits=painted if all(h is not None for h in painted) else [])
+
+
+def _hit_masks(rnd: Round, stamps: Sequence[int], images: Sequence[np.ndarray], labels: FrameStore, name: str,
+               log: Callable[[str], None]) -> list[np.ndarray | None]:
+    """The render node's per-keyframe mask `name` as bool, None for a keyframe without one or of the wrong size."""
+    out: list[np.ndarray | None] = []
+    for s, rgb in zip(stamps, images, strict=True):
+        hit = labels.get(s, name) if labels.has(s, name) else None
         if hit is not None and hit.shape != rgb.shape[:2]:
-            log(f"round {rnd.index}: keyframe {s} ns: hit mask is {hit.shape}, its colour image {rgb.shape[:2]}; "
+            log(f"round {rnd.index}: keyframe {s} ns: {name} mask is {hit.shape}, its colour image {rgb.shape[:2]}; "
                 "left out of coverage")
             hit = None
-        hits.append(None if hit is None else hit.astype(bool))
-    confidence = label_sets.pop(MC_CONFIDENCE, [])
-    return stamps, RoundData(images, label_sets, gts, hits=hits, confidence=confidence)
+        out.append(None if hit is None else hit.astype(bool))
+    return out
 
 
 def test_pairs(test: FrameStore, log: Callable[[str], None], group_of: Callable[[int], str | None] = lambda s: None

@@ -433,6 +433,8 @@ class SemanticTSDF:
         """Rows of the per-voxel arrays (evidence(), voxel_labels()) of (N, 3) integer voxel coordinates
         (voxel (i, j, k) sits at (i, j, k) * voxel_size), and whether each voxel's block is allocated."""
         res = self.cfg.block_resolution
+        if len(voxels) == 0:  # open3d's hash map refuses an empty query
+            return np.zeros(0, np.int64), np.zeros(0, bool)
         block = np.floor_divide(voxels, res)
         local = voxels - block * res
         buf, found = self._vbg.hashmap().find(o3c.Tensor(np.ascontiguousarray(block, dtype=np.int32)))

@@ -25,7 +25,7 @@ from uda_ros.graph.params.refine import RefineParams
 from uda_ros.graph.rounds import SequenceInfo
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
-from uda_ros.nodes.messages import HEADER, LabelPublisher, decode, stamp_of, state_qos, stream_qos
+from uda_ros.nodes.messages import HEADER, LabelPublisher, decode, encode, ros_type, stamp_of, state_qos, stream_qos
 from uda_ros.nodes.node_base import UdaNode
 from uda_ros.nodes.runtime import forget_dropped_keyframes, report_progress, run, watch_stall
 from uda_ros.refine.refine import RefineConfig
@@ -40,11 +40,14 @@ class RefineNode(UdaNode[RefineParams]):
         p = self.params
         self.faults = p.faults
         self.color_topic, color_type = p.color_input
-        from uda_ros.pipeline.stages import make_refiners
+        from uda_ros.pipeline.stages import build_segmenter, instance_masker, make_refiners
 
-        self.refiners = make_refiners(p.label_sets, p.segmenter,
-                                      sam_checkpoint=Path(p.sam_checkpoint) if p.sam_checkpoint else None,
-                                      device=p.device, refine=RefineConfig(p.grid_spacing, p.min_area_frac))
+        refine = RefineConfig(p.grid_spacing, p.min_area_frac)
+        seg = build_segmenter(p.segmenter, sam_checkpoint=Path(p.sam_checkpoint) if p.sam_checkpoint else None,
+                              device=p.device)
+        self.refiners = make_refiners(p.label_sets, p.segmenter, refine=refine, seg=seg)
+        # The 3D instance layer's input: the masks IR_I paints, sent to the render node, which holds the map.
+        self.masker = instance_masker(seg, refine) if p.instance_masks else None
         self.store = FrameStore(Path(p.run_dir) / "refine" / "keyframes")
         self.depth_topic, self.instance_topic = p.depth_topic, p.instance_topic
         oracle = p.segmenter == "oracle"
@@ -63,6 +66,7 @@ class RefineNode(UdaNode[RefineParams]):
         outputs = {"ir_g": p.grid_topic, "ir_i": p.informed_topic}
         self._pubs = {n: LabelPublisher(self, outputs[n], stream_qos(1000), color=p.color_labels)
                       for n in self.refiners}
+        self._masks_pub = self.create_publisher(ros_type(codec.IMAGE), p.masks_topic, stream_qos(1000))
         self.subscribe(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
         self.subscribe(codec.CAMERA_INFO, p.camera_info_topic, self._on_info(p.camera_info_topic))
         self.subscribe(color_type, self.color_topic, self._on_part(self.color_topic, color_type, codec.decode_color))
@@ -165,6 +169,8 @@ class RefineNode(UdaNode[RefineParams]):
                     raise ValueError(f"Y^MC at {stamp} ns is {y_mc.shape}, its keyframe {frame.rgb.shape[:2]}")
                 for name, refine in self.refiners.items():
                     self._pubs[name].publish(refine(frame, y_mc), stamp, frame_id)
+                if self.masker is not None:
+                    self._masks_pub.publish(encode(codec.encode_instance(self.masker(frame, y_mc), stamp, frame_id)))
             except (InputError, ValueError) as exc:
                 self.warn("refine queue", str(exc))
                 continue

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_MULTIVIEW_CONFIDENCE
 from uda_ros.errors import InputError
-from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_MULTIVIEW_HIT,
-                           TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
+from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_ROUND,
+                           TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.params.render import RenderParams
 from uda_ros.graph.pose_match import Offer
 from uda_ros.graph.render_rounds import FrameInput, KeyframeBook, collecting, finished, releases
@@ -36,9 +35,10 @@ from uda_ros.graph.sync import TimeJump
 from uda_ros.io import image_codec as codec
 from uda_ros.mapping.label_renderer import LabelRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
-from uda_ros.nodes.messages import (HEADER, TRIGGER, LabelPublisher, decode, encode, latched_qos, ros_type,
-                                    stamp_header, state_qos, stream_qos, string)
+from uda_ros.nodes.messages import (HEADER, TRIGGER, decode, latched_qos, ros_type, stamp_header, state_qos,
+                                    stream_qos, string)
 from uda_ros.nodes.node_base import UdaNode
+from uda_ros.nodes.render_outputs import InstanceOutput, MultiviewOutput
 from uda_ros.nodes.runtime import call_trigger, report_progress, run, watch_stall
 
 
@@ -67,10 +67,8 @@ class RenderNode(UdaNode[RenderParams]):
         self._keyframe_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME, stream_qos(100))
         self._drop_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME_DROP, stream_qos(100))
         self._round_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_ROUND, latched_qos())
-        self._labels_pub = LabelPublisher(self, p.multiview_topic, stream_qos(1000), color=p.color_labels)
-        self._hit_pub = self.create_publisher(ros_type(codec.IMAGE), TOPIC_MULTIVIEW_HIT, stream_qos(1000))
-        self._confidence_pub = self.create_publisher(ros_type(codec.IMAGE), TOPIC_MULTIVIEW_CONFIDENCE,
-                                                     stream_qos(1000))
+        self._multiview = MultiviewOutput(self, p)
+        self._instances = InstanceOutput(self, p) if p.instance_layer else None
         self._snapshot_client = self.create_client(ros_type(TRIGGER), SERVICE_MAP_SNAPSHOT)
         self.create_service(ros_type(TRIGGER), SERVICE_ADAPT, self._on_adapt)
         self.subscribe(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
@@ -84,7 +82,7 @@ class RenderNode(UdaNode[RenderParams]):
             "stall": stall.stalled, "keyframes": len(self.book.scheduler.keyframes), "rendered": self.rendered,
             "render_s": round(self.render_s, 2), "mc_fill": p.mc_fill,
             "rounds_started": self.book.scheduler.rounds_started, "coalesced": self._coalesced,
-            "dropped": self.book.scheduler.dropped,
+            "dropped": self.book.scheduler.dropped, **(self._instances.progress() if self._instances else {}),
             # The trainer's state as heard here: on a host without the trainer, run_graph.sh waits for the final round.
             "final_round": self._final_round, "trainer": self.trainer_status})
         self.start_worker(self._round_loop, "rounds")
@@ -227,6 +225,8 @@ class RenderNode(UdaNode[RenderParams]):
                                f"map of {tsdf.frames_integrated} frames{folded}")
         self._await_collecting(rnd)
         renderer = LabelRenderer(tsdf, self.params.render)
+        if self._instances is not None:
+            self._instances.start(tsdf)
         for stamp in rnd.keyframes:
             if self.stopping.is_set():
                 return
@@ -235,13 +235,15 @@ class RenderNode(UdaNode[RenderParams]):
             t_render = time.perf_counter()
             out = renderer.render(camera, pose)
             self.render_s += time.perf_counter() - t_render
-            self._labels_pub.publish(out.labels, stamp, FRAME_ID_CAMERA)
-            self._hit_pub.publish(encode(codec.encode_mono8(out.hit.astype(np.uint8), stamp, FRAME_ID_CAMERA)))
-            self._confidence_pub.publish(encode(codec.encode_mono8(out.confidence, stamp, FRAME_ID_CAMERA)))
+            if self._instances is not None:
+                self._instances.view(stamp, out, camera, pose)
+            self._multiview.publish(out, stamp)
             self.rendered += 1
         self._write_progress()  # at once: the trainer's report takes the render time from it
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
                                f"({time.perf_counter() - t0:.1f} s)")
+        if self._instances is not None:
+            self._instances.finish(rnd.index, self.stopping)
 
     def _await_collecting(self, rnd: Round) -> None:
         deadline = time.monotonic() + self.params.handshake_timeout_s

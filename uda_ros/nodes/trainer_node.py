@@ -27,12 +27,12 @@ from pathlib import Path
 
 from uda_ros.constants import TOPIC_MULTIVIEW_CONFIDENCE
 from uda_ros.errors import InputError
-from uda_ros.graph import (TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_NODE_STATUS, TOPIC_ROUND, TOPIC_ROUND_STATUS,
-                           TOPIC_SEQUENCE)
+from uda_ros.graph import (TOPIC_INSTANCE3D_HIT, TOPIC_KEYFRAME, TOPIC_MULTIVIEW_HIT, TOPIC_NODE_STATUS, TOPIC_ROUND,
+                           TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.params.trainer import TrainerParams
 from uda_ros.graph.progress import TrainingProgress, node_settings, stage_seconds
-from uda_ros.graph.rounds import MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
+from uda_ros.graph.rounds import INSTANCE_HIT, MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.graph.trainer_collect import Collected, SourceDomain, TrainerFrames
 from uda_ros.graph.trainer_round import (RoundRecord, RoundReport, RoundScoring, TrainerHooks, TrainerStores,
                                         complete_keyframes, publishes, round_sets, train_round)
@@ -42,6 +42,7 @@ from uda_ros.nodes.messages import (HEADER, FilePublisher, decode, json_object, 
 from uda_ros.nodes.node_base import UdaNode
 from uda_ros.nodes.parameters import set_torch_threads
 from uda_ros.nodes.runtime import forget_dropped_keyframes, report_progress, run, watch_stall
+from uda_ros.pipeline.config import INSTANCE_SET
 
 
 class TrainerNode(UdaNode[TrainerParams]):
@@ -95,7 +96,8 @@ class TrainerNode(UdaNode[TrainerParams]):
             self.subscribe(codec.IMAGE, topic, self._on_frame_part(topic, codec.IMAGE, codec.decode_mono8))
         self.subscribe(HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, HEADER, None), stream_qos(100))
         labels = {"mc": p.multiview_topic, "ir_g": p.grid_topic, "ir_i": p.informed_topic, MC_HIT: TOPIC_MULTIVIEW_HIT,
-                  MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE}
+                  MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE, INSTANCE_SET: p.instance3d_topic,
+                  INSTANCE_HIT: TOPIC_INSTANCE3D_HIT}
         for name, topic in labels.items():
             self.subscribe(codec.IMAGE, topic, self._on_label(name, topic), stream_qos(1000))
         forget_dropped_keyframes(self, self.warn, self.frames)

@@ -131,5 +131,6 @@ class AdaptConfig:
         return tuple(dict.fromkeys((*self.strategies, self.strategy)))
 
     def label_sets(self) -> list[str]:
-        """Pseudo-label sets a graph round needs per keyframe besides Y* ("pt"): mc and the refined ones."""
-        return ["mc", *label_sets_needed(self.round_strategies())]
+        """Pseudo-label sets a graph round needs per keyframe besides Y* ("pt"): mc, the refined ones and Y^IR3D."""
+        strategies = self.round_strategies()
+        return ["mc", *label_sets_needed(strategies), *([INSTANCE_SET] if needs_instances(strategies) else [])]

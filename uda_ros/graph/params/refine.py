@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from uda_ros.constants import (TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_INSTANCE_GT, TOPIC_MULTIVIEW, TOPIC_REFINED_GRID,
                                TOPIC_REFINED_INFORMED)
+from uda_ros.graph import TOPIC_REFINED_MASKS
 from uda_ros.graph.params import RUN_DIR, FaultParams, StreamParams, param
 from uda_ros.graph.params.color import ColorInputParams
 from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig
@@ -23,6 +24,10 @@ class RefineParams(ColorInputParams, FaultParams, StreamParams):
     grid_topic: str = param(TOPIC_REFINED_GRID, "Y^IR from grid prompts")
     informed_topic: str = param(TOPIC_REFINED_INFORMED, "Y^IR from informed prompts")
     label_sets: tuple[str, ...] = param(tuple(REFINED_SETS), "refined sets to produce: ir_g (grid), ir_i (informed)")
+    instance_masks: bool = param(False, "also publish the informed prompts' masks of every Y^MC on masks_topic, for "
+                                        "the render node's 3D instance layer (strategies ir_3d, ir_g3d: uda-ros graph "
+                                        "sets it)")
+    masks_topic: str = param(TOPIC_REFINED_MASKS, "mono16 mask images (k = mask k, 0 = none) per keyframe")
     segmenter: str = param(AdaptConfig.segmenter, "promptable segmenter: geometric (no weights), sam "
                                                   "(sam_checkpoint) or oracle (instance ground truth)")
     sam_checkpoint: str = param("", "Ultralytics SAM checkpoint for segmenter sam")

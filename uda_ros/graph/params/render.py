@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uda_ros.constants import TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE
+from uda_ros.constants import TOPIC_CAMERA_INFO, TOPIC_MULTIVIEW, TOPIC_POSE, TOPIC_REFINED_INSTANCE3D
+from uda_ros.graph import TOPIC_REFINED_MASKS
 from uda_ros.graph.params import RUN_DIR, FaultParams, StreamParams, param
 from uda_ros.graph.rounds import KeyframeConfig, RoundConfig
 from uda_ros.mapping.config import RenderConfig
@@ -37,6 +38,12 @@ class RenderParams(StreamParams, FaultParams):
     min_translation_m: float = param(KeyframeConfig.min_translation_m, "candidate needs this much motion since the "
                                                                        "last keyframe (0: off)")
     min_rotation_deg: float = param(KeyframeConfig.min_rotation_deg, "... or this much rotation (0: off)")
+    instance_layer: bool = param(False, "lift the refine node's masks of each round's keyframes into a 3D instance "
+                                        "layer and publish Y^IR3D (strategies ir_3d, ir_g3d: uda-ros graph sets it)")
+    masks_topic: str = param(TOPIC_REFINED_MASKS, "the refine node's mask images, with instance_layer")
+    instance3d_topic: str = param(TOPIC_REFINED_INSTANCE3D, "Y^IR3D mono8 per keyframe, with instance_layer")
+    masks_timeout_s: float = param(120.0, "with instance_layer: a round paints Y^IR3D once no mask image came for "
+                                          "this long (a keyframe without masks keeps its Y^MC)")
     snapshot_timeout_s: float = param(60.0, "seconds to wait for the mapper's snapshot")
     handshake_timeout_s: float = param(30.0, "seconds to wait for the trainer to collect a round")
     round_wait_s: float = param(3600.0, "seconds a due round waits for the trainer's previous round")
@@ -45,6 +52,8 @@ class RenderParams(StreamParams, FaultParams):
 
     def check(self) -> None:
         self.render, self.rounds, self.keyframes  # noqa: B018 - the configs check their values
+        if not self.masks_timeout_s > 0:
+            raise ValueError(f"masks_timeout_s must be > 0, got {self.masks_timeout_s}")
 
     @property
     def render(self) -> RenderConfig:

@@ -6,7 +6,8 @@ import dataclasses
 from dataclasses import dataclass
 
 from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
-                               TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_SEMANTIC_GT)
+                               TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_REFINED_INSTANCE3D,
+                               TOPIC_SEMANTIC_GT)
 from uda_ros.graph import TOPIC_MODEL_CHUNKS
 from uda_ros.graph.params import RUN_DIR, FaultParams, NodeParams, StreamParams, param
 from uda_ros.graph.params.color import ColorInputParams
@@ -15,7 +16,8 @@ from uda_ros.pipeline.config import AdaptConfig
 
 #: The trainer's parameters that are the method's settings (pipeline/config.py owns their defaults).
 PARAMETERS = {
-    "strategy": "strategy whose model the segmentation node gets (when `deploy` says): mc, ir_g, ir_i, ir_gi",
+    "strategy": "strategy whose model the segmentation node gets (when `deploy` says): mc, ir_g, ir_i, ir_gi, ir_3d, "
+                "ir_g3d",
     "strategies": "strategies trained (pt: the source model as is) and evaluated in every round (report.json)",
     "epochs": "fine-tuning epochs (ir_gi runs half)",
     "lr": "learning rate (Adam)",
@@ -60,6 +62,7 @@ class TrainerParams(StreamParams, FaultParams, ColorInputParams, AdaptParams):
     multiview_topic: str = param(TOPIC_MULTIVIEW, "Y^MC")
     grid_topic: str = param(TOPIC_REFINED_GRID, "Y^IR grid")
     informed_topic: str = param(TOPIC_REFINED_INFORMED, "Y^IR informed")
+    instance3d_topic: str = param(TOPIC_REFINED_INSTANCE3D, "Y^IR3D (strategies ir_3d, ir_g3d)")
     model_update_topic: str = param(TOPIC_MODEL_UPDATE, "where new checkpoint paths are published")
     model_chunks_topic: str = param(TOPIC_MODEL_CHUNKS, "where new checkpoints' bytes go, in chunks (for "
                                                         "segmentation nodes on other hosts)")

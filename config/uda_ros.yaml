@@ -78,6 +78,12 @@ mapping_node:
     mesh_period_s: 5.0
     # triangles per mesh marker at most
     mesh_max_triangles: 30000
+    # mesh vertex colours: class (NYU40 palette) or instance (a colour per 3D instance of the render node's instance
+    # layer; by class until its first round)
+    mesh_color: class
+    # instance layer file for mesh_color instance (empty: RUN_DIR/render/instances.npz), written by the render node
+    # after every round
+    instances_file: ''
     # messages buffered per topic while waiting for the rest of a frame
     sync_capacity: 30
 

@@ -154,6 +154,57 @@ def test_bad_messages_are_logged_and_skipped_and_no_node_crashes(tmp_path, rando
     assert "Traceback" not in seg + mapping
 
 
+@pytest.mark.ros
+def test_mesh_by_instance_follows_the_instance_file_and_is_by_class_without_a_good_one(tmp_path, monkeypatch):
+    from uda_ros.constants import NYU40_ID, instance_colors
+    from uda_ros.mapping.instance_layer import InstanceLayer, mask_image
+
+    domain = private_domain()
+    g = Graph(tmp_path, domain)
+    probe = Probe(domain, monkeypatch)
+    instances = tmp_path / "run" / "render" / "instances.npz"
+    table = NYU40_ID["table"]
+    try:
+        g.start("mapping_node", f"run_dir:={tmp_path / 'run'}", "mesh_period_s:=0.3", "mesh_color:=instance")
+        probe.listen("/uda/map/integrated", "std_msgs/msg/Header")
+        probe.listen("/uda/map/mesh", "visualization_msgs/msg/Marker")
+        depth = np.full((120, 160), 1.5, np.float32)
+        parts = {"/camera/color/camera_info": (codec.CAMERA_INFO, codec.encode_camera_info(K, 1)),
+                 "/camera/depth/image_raw": (codec.IMAGE, codec.encode_depth(depth, 1, "32FC1")),
+                 "/camera/pose": (codec.POSE_STAMPED, codec.encode_pose(np.eye(4), 1)),
+                 "/uda/labels/prediction": (codec.IMAGE, codec.encode_mono8(np.full((120, 160), table, np.uint8), 1))}
+        probe.wait_subscribers({t: m for t, (m, _) in parts.items()})
+        probe.spin(3.0)
+        for topic, (msgtype, msg) in parts.items():
+            probe.send(topic, msgtype, msg)
+
+        def mesh_in(rgb) -> bool:  # the newest mesh: its vertices mostly in this colour
+            meshes = [m for m in probe.heard["/uda/map/mesh"] if m.points]
+            colours = np.array([[c.r, c.g, c.b] for c in meshes[-1].colors]) if meshes else np.zeros((0, 3))
+            return len(colours) > 0 and np.mean(np.all(np.abs(colours - np.asarray(rgb) / 255.0) < 1e-3, 1)) > 0.5
+
+        probe.spin(30.0, until=lambda: mesh_in(NYU40_PALETTE[table]))
+        assert mesh_in(NYU40_PALETTE[table]), "no mesh in class colours before the first round"
+        layer = InstanceLayer()  # the wall in front of the camera as one instance: id 1
+        assert layer.lift(mask_image(np.ones((1, 120, 160), bool)), depth, K, np.eye(4)).tolist() == [0, 1]
+        layer.save(instances)
+        probe.spin(30.0, until=lambda: mesh_in(instance_colors(np.array([1]))[0]))  # the map itself is unchanged
+        assert mesh_in(instance_colors(np.array([1]))[0]), "the mesh was not recoloured by instance"
+        instances.write_bytes(b"not an npz")
+        probe.spin(30.0, until=lambda: mesh_in(NYU40_PALETTE[table]))
+        assert mesh_in(NYU40_PALETTE[table]), "a bad instance file did not bring the class colours back"
+        assert g.alive("mapping_node")
+    finally:
+        probe.close()
+        codes = g.stop()
+    log = g.log("mapping_node")
+    assert codes == {"mapping_node": 0}, log[-2000:]
+    assert log.count(f"{instances}: no instance layer yet (no adaptation round); mesh coloured by class") == 1, log
+    warned = [line for line in log.splitlines() if line.startswith("[WARN]")]
+    assert any(f"{instances}: not a valid instance layer file" in line for line in warned), log
+    assert "Traceback" not in log, log
+
+
 def wait_for(predicate, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -45,6 +45,27 @@ def colorize(labels: np.ndarray) -> np.ndarray:
     return NYU40_PALETTE[np.clip(labels, 0, NUM_CLASSES - 1)]
 
 
+#: Colour of "no instance" in instance_colors: grey, which no NYU40 class has.
+NO_INSTANCE_RGB = (128, 128, 128)
+#: What the mapper's mesh is coloured by (mapping_node `mesh_color`).
+MESH_COLORS: tuple[str, ...] = ("class", "instance")
+
+
+def instance_colors(ids: np.ndarray) -> np.ndarray:
+    """3D instance ids (N,) -> RGB (N, 3) uint8, fixed per id: hue by golden-ratio steps (neighbouring ids far
+    apart), two saturations and two brightnesses alternating; id 0 (none) grey. Not the NYU40 palette, so an
+    instance-coloured mesh is not read as classes."""
+    ids = np.asarray(ids, np.int64)
+    hue = (ids * 0.6180339887498949) % 1.0
+    sat = np.where(ids % 2 == 0, 0.9, 0.6)
+    val = np.where(ids // 2 % 2 == 0, 0.95, 0.75)
+    k = (np.array([5.0, 3.0, 1.0]) + hue[:, None] * 6.0) % 6.0  # HSV -> RGB, one channel a column
+    rgb = val[:, None] * (1.0 - sat[:, None] * np.clip(np.minimum(k, 4.0 - k), 0.0, 1.0))
+    out = np.rint(rgb * 255.0).astype(np.uint8)
+    out[ids == 0] = NO_INSTANCE_RGB
+    return out
+
+
 # --- contract topics (docs/CONTRACT.md sections 1-2) ---------------------------------------
 TOPIC_COLOR = "/camera/color/image_raw"
 TOPIC_COLOR_COMPRESSED = "/camera/color/image_raw/compressed"

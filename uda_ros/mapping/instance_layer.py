@@ -20,13 +20,17 @@ instance (render). Pixels without an instance keep the base labels (Y^MC), as re
 
 from __future__ import annotations
 
+import json
+import zipfile
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
 from uda_ros.constants import NUM_CLASSES
-from uda_ros.errors import check_all
+from uda_ros.errors import InputError, check_all
 from uda_ros.frames import CameraIntrinsics
+from uda_ros.io.atomic import atomic_path
 from uda_ros.mapping.config import MapConfig
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose
 
@@ -36,6 +40,8 @@ _KEY_OFFSET = 1 << (_KEY_BITS - 1)
 #: Per block: the sorted key and its slot (8 + 8 bytes) and the block's coordinates (12 bytes).
 _BLOCK_OVERHEAD_BYTES = 28
 _COUNT_MAX = np.iinfo(np.uint16).max
+#: What save() writes in its meta record; load() refuses any other (a semantic map snapshot included).
+_FILE_KIND, _FILE_FORMAT = "instance_layer", 1
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,21 @@ def _pack(coords: np.ndarray) -> np.ndarray:
     return (c[:, 0] << (2 * _KEY_BITS)) | (c[:, 1] << _KEY_BITS) | c[:, 2]
 
 
+def _flatten(parent: np.ndarray) -> np.ndarray:
+    """Union-find table -> every id's root, by pointer doubling. A tree of n ids is flat after log2(n) + 1
+    doublings; a table with a cycle (only a foreign file has one) is not then, or stops on ids that are not
+    roots (a 2-cycle doubled is the identity): ValueError."""
+    flat = parent
+    for _ in range(len(parent).bit_length() + 1):
+        up = flat[flat]
+        if np.array_equal(up, flat):
+            if np.array_equal(parent[flat], flat):
+                return flat
+            break
+        flat = up
+    raise ValueError("union-find table has a cycle")
+
+
 class InstanceLayer:
     """Block-sparse voxel layer of 3D instances; see the module docstring for the rules."""
 
@@ -127,13 +148,8 @@ class InstanceLayer:
 
     def roots(self) -> np.ndarray:
         """Instance id -> the id it was merged into (itself when not merged); roots()[0] == 0."""
-        parent = self._parent
-        while True:
-            up = parent[parent]
-            if np.array_equal(up, parent):
-                self._parent = parent
-                return parent
-            parent = up
+        self._parent = _flatten(self._parent)
+        return self._parent
 
     def _find(self, i: int) -> int:
         while self._parent[i] != i:
@@ -299,6 +315,12 @@ class InstanceLayer:
         ids, counts = np.unique(self._live_owners(), return_counts=True)
         return dict(zip(ids.tolist(), counts.tolist(), strict=True))
 
+    def instances_at(self, points: np.ndarray) -> np.ndarray:
+        """(N,) int32 resolved instance of the voxel each world point (N, 3) falls in (voxel round(p / voxel_size),
+        as lifting takes it), 0 where no voxel or no instance is."""
+        voxels = np.rint(np.asarray(points, np.float64) / self.cfg.voxel_size).astype(np.int64)
+        return self._owners(voxels.reshape(-1, 3))
+
     def instance_classes(self, tsdf: SemanticTSDF) -> np.ndarray:
         """Class of every instance id (index = id, 0 = none): the majority of the map's voxel classes (each
         voxel's argmax, label 0 not voting) over the instance's voxels; 0 for an instance the map has no vote on."""
@@ -343,3 +365,62 @@ class InstanceLayer:
         out[v[keep], u[keep]] = cls[keep]
         hit[v[keep], u[keep]] = True
         return out, hit
+
+    # ------------------------------------------------------------------ files
+
+    def save(self, path: str | Path) -> Path:
+        """Write the config, the used blocks, owners, counters and the union-find table to one .npz file, atomically."""
+        used = self.num_blocks * self._vpb
+        meta = {"kind": _FILE_KIND, "format": _FILE_FORMAT, "config": self.cfg.to_dict(), "keyframes": self.keyframes}
+        arrays = {"meta": np.frombuffer(json.dumps(meta).encode(), np.uint8), "coords": self._coords[: self.num_blocks],
+                  "owner": self._owner[:used], "count": self._count[:used], "parent": self._parent}
+        path = Path(path)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> InstanceLayer:
+        """Read a file written by save(). Raises InputError (one line) for a missing, truncated or foreign file."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(bytes(data["meta"]).decode())
+                if (meta.get("kind"), meta.get("format")) != (_FILE_KIND, _FILE_FORMAT):
+                    raise ValueError(f"kind {meta.get('kind')!r} format {meta.get('format')!r}, expected "
+                                     f"{_FILE_KIND!r} format {_FILE_FORMAT}")
+                arrays = {name: data[name] for name in ("coords", "owner", "count", "parent")}
+            layer = cls(InstanceConfig(**meta["config"]))
+            layer._restore(**arrays, keyframes=int(meta.get("keyframes", 0)))
+        except FileNotFoundError:
+            raise InputError(f"{path}: instance layer file not found") from None
+        except (OSError, EOFError, ValueError, TypeError, KeyError, AttributeError, InstanceMemoryError,
+                zipfile.BadZipFile) as e:
+            raise InputError(f"{path}: not a valid instance layer file ({type(e).__name__}: {e})") from None
+        return layer
+
+    def _restore(self, coords: np.ndarray, owner: np.ndarray, count: np.ndarray, parent: np.ndarray,
+                 keyframes: int) -> None:
+        """Take the arrays save() wrote, after checking that they form a layer (ValueError naming what does not)."""
+        n = coords.shape[0] if coords.ndim == 2 else -1
+        expected = {"coords": (coords, np.int32, (n, 3)), "owner": (owner, np.int32, (n * self._vpb,)),
+                    "count": (count, np.uint16, (n * self._vpb,)), "parent": (parent, np.int32, (max(len(parent), 1),))}
+        for name, (arr, dtype, shape) in expected.items():
+            if arr.dtype != dtype or arr.shape != shape:
+                raise ValueError(f"array {name} is {arr.dtype}{arr.shape}, expected {np.dtype(dtype)}{shape}")
+        if parent[0] != 0 or parent.min() < 0 or parent.max() >= len(parent) or owner.min(initial=0) < 0 \
+                or owner.max(initial=0) >= len(parent):
+            raise ValueError(f"instance ids outside 0..{len(parent) - 1}, or id 0 not its own root")
+        if n > self.max_blocks:
+            raise ValueError(f"{n} blocks, more than its memory budget holds ({self.max_blocks})")
+        if coords.size and not (-_KEY_OFFSET <= coords.min() and coords.max() < _KEY_OFFSET):
+            raise ValueError("block coordinates out of range")
+        keys = _pack(coords)
+        order = np.argsort(keys, kind="stable")
+        if np.any(np.diff(keys[order]) == 0):
+            raise ValueError("a block is stored twice")
+        self._parent = _flatten(parent)
+        self._coords, self._owner, self._count = coords, owner, count
+        self._keys, self._key_slot = keys[order], order.astype(np.int64)
+        self._capacity = self.num_blocks = n
+        self.keyframes = keyframes

@@ -4,7 +4,8 @@ Every synced frame is acknowledged on /uda/map/integrated (frame_id "integrated"
 which the bag player's flow control waits for. Test frames (SequenceInfo) are acknowledged but
 never integrated. The map is saved atomically to its snapshot file every `snapshot_every`
 integrated frames, on the /uda/map/snapshot service (which the render node calls before a round)
-and on shutdown; a restarted node resumes from that file.
+and on shutdown; a restarted node resumes from that file. The mesh is coloured by class or, with
+mesh_color instance, by the 3D instances of the render node's instance layer file (mapping/instance_file.py).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from uda_ros.graph.rounds import SequenceInfo
 from uda_ros.graph.sync import ExactStampSync
 from uda_ros.io import image_codec as codec
 from uda_ros.mapping.config import MapConfig
+from uda_ros.mapping.instance_file import InstanceFile
 from uda_ros.mapping.mesh_preview import mesh_preview
 from uda_ros.mapping.semantic_tsdf import MapMemoryError, SemanticTSDF
 from uda_ros.nodes.messages import (HEADER, MARKER, TRIGGER, decode, latched_qos, mesh_marker, ros_type, stamp_header,
@@ -50,7 +52,11 @@ class MappingNode(UdaNode[MappingParams]):
         self.acked = {"integrated": 0, "skipped": 0}
         self._since_snapshot = 0
         self.integrate_s = 0.0  # summed integration time, as `uda-ros adapt` times its integrate stage
-        self._mesh_integrated = 0  # an empty map has no mesh to show
+        self._mesh_shown = (0, None)  # (frames, instance layer) of the last mesh; an empty map has no mesh to show
+        self.instances = None
+        if p.mesh_color == "instance":
+            path = Path(p.instances_file) if p.instances_file else Path(p.run_dir) / "render" / "instances.npz"
+            self.instances = InstanceFile(path, self.get_logger().info, lambda line: self.warn(str(path), line))
         self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=p.sync_capacity)
         self.received = 0  # frame parts that arrived, for the stall check
 
@@ -147,11 +153,15 @@ class MappingNode(UdaNode[MappingParams]):
         return response
 
     def _publish_mesh(self) -> None:
-        if self.tsdf.frames_integrated == self._mesh_integrated or self._mesh.get_subscription_count() == 0:
+        if self._mesh.get_subscription_count() == 0:
             return
-        self._mesh_integrated = self.tsdf.frames_integrated
-        vertices, labels = mesh_preview(self.tsdf, self.params.mesh_max_triangles)
-        self._mesh.publish(mesh_marker(vertices, labels, self.get_clock().now().nanoseconds, FRAME_ID_MAP))
+        layer = self.instances.poll() if self.instances is not None else None  # None: by class
+        if (self.tsdf.frames_integrated, layer) == self._mesh_shown:
+            return
+        self._mesh_shown = (self.tsdf.frames_integrated, layer)
+        vertices, ids = mesh_preview(self.tsdf, self.params.mesh_max_triangles, layer)
+        self._mesh.publish(mesh_marker(vertices, ids, self.get_clock().now().nanoseconds, FRAME_ID_MAP,
+                                       by_instance=layer is not None))
 
     def _report(self) -> None:
         s = self.sync.stats

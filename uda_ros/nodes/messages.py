@@ -19,7 +19,7 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from uda_ros.constants import NYU40_PALETTE, colorize
+from uda_ros.constants import colorize, instance_colors
 from uda_ros.errors import InputError
 from uda_ros.graph import color_topic, rounds
 from uda_ros.graph.params import QOS_RELIABILITY
@@ -68,11 +68,13 @@ def string(text: str) -> bytes:
     return encode(codec.encode_string(text))
 
 
-def mesh_marker(vertices: np.ndarray, labels: np.ndarray, stamp_ns: int, frame_id: str, *, ns: str = "semantic_map") -> bytes:
-    """TRIANGLE_LIST Marker from (3T, 3) triangle-soup vertices and their NYU40 ids (NYU40 palette colours)."""
+def mesh_marker(vertices: np.ndarray, labels: np.ndarray, stamp_ns: int, frame_id: str, *, ns: str = "semantic_map",
+                by_instance: bool = False) -> bytes:
+    """TRIANGLE_LIST Marker from (3T, 3) triangle-soup vertices and their NYU40 ids (NYU40 palette colours), or
+    with by_instance their 3D instance ids (instance_colors)."""
     t = codec.typestore().types
     point, rgba = t["geometry_msgs/msg/Point"], t["std_msgs/msg/ColorRGBA"]
-    colours = NYU40_PALETTE[np.clip(labels, 0, len(NYU40_PALETTE) - 1)] / 255.0
+    colours = (instance_colors(labels) if by_instance else colorize(labels)) / 255.0
     msg = t[MARKER](
         header=codec.header(stamp_ns, frame_id), ns=ns, id=0, type=t[MARKER].TRIANGLE_LIST, action=t[MARKER].ADD,
         pose=t["geometry_msgs/msg/Pose"](position=point(x=0.0, y=0.0, z=0.0),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uda_ros.constants import TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_POSE, TOPIC_PREDICTION
+from uda_ros.constants import MESH_COLORS, TOPIC_CAMERA_INFO, TOPIC_DEPTH, TOPIC_POSE, TOPIC_PREDICTION
 from uda_ros.graph.params import RUN_DIR, FaultParams, StreamParams, param
 from uda_ros.mapping.config import MapConfig
 
@@ -29,4 +29,12 @@ class MappingParams(FaultParams, StreamParams):
     mesh_period_s: float = param(5.0, "seconds between mesh markers (visualization_msgs/Marker on /uda/map/mesh; 0: "
                                       "off)")
     mesh_max_triangles: int = param(30000, "triangles per mesh marker at most")
+    mesh_color: str = param("class", "mesh vertex colours: class (NYU40 palette) or instance (a colour per 3D instance "
+                                     "of the render node's instance layer; by class until its first round)")
+    instances_file: str = param("", "instance layer file for mesh_color instance (empty: "
+                                    "RUN_DIR/render/instances.npz), written by the render node after every round")
     sync_capacity: int = param(30, "messages buffered per topic while waiting for the rest of a frame")
+
+    def check(self) -> None:
+        if self.mesh_color not in MESH_COLORS:
+            raise ValueError(f"mesh_color must be class or instance, got {self.mesh_color!r}")

@@ -266,6 +266,8 @@ trainer_node:
     prediction_topic: /uda/labels/prediction
     # mono8 ground truth (evaluation only)
     semantic_gt_topic: /camera/semantic/ground_truth
+    # 16UC1 instance ids (evaluation only: report.json instance_purity)
+    instance_gt_topic: /camera/instance/ground_truth
     # Y^MC
     multiview_topic: /uda/labels/multiview
     # Y^IR grid
@@ -432,7 +434,7 @@ foxglove_bridge_node:
     run_dir: runs/graph
     # rgb8 NYU40-palette label topics (<label topic>/color) to serve
     label_color_topics: [/uda/labels/prediction/color, /uda/labels/multiview/color, /uda/labels/refined/grid/color,
-                         /uda/labels/refined/informed/color]
+                         /uda/labels/refined/informed/color, /uda/labels/refined/instance3d/color]
     # geometry_msgs/PoseStamped T_world_camera
     pose_topic: /camera/pose
     # child frame of the camera transform on /tf

@@ -545,6 +545,11 @@ def test_gather_round_reads_y_ir3d_and_the_pixels_instances_painted(tmp_path):
     assert stamps == [1, 2] and list(data.label_sets) == ["pt", "mc", "ir_3d"]
     assert data.label_sets["ir_3d"][0].tolist() == [[5, 5], [5, 5]]
     assert [h.tolist() for h in data.instance_hits] == [[[True, False], [False, False]]] * 2
+    assert data.instances == []  # no instance ground truth stored: no purity
+    for stamp in (1, 2):
+        frames.put(stamp, "instance", np.array([[1, 1], [2, 2]], np.uint16))
+    _, data = gather_round(Round(0, (1, 2), False), frames, labels, cfg, log=lambda s: None)
+    assert [x.tolist() for x in data.instances] == [[[1, 1], [2, 2]]] * 2
     labels.drop(2)
     labels.put_many(2, {"mc": np.full((2, 2), 3, np.uint8), "ir_3d": np.full((2, 2), 5, np.uint8)})
     _, data = gather_round(Round(0, (1, 2), False), frames, labels, cfg, log=lambda s: None)

@@ -172,17 +172,19 @@ def test_with_deploy_never_the_segmentation_node_keeps_the_source_model(tmp_path
 @pytest.mark.ros
 def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_trained_model):
     from uda_ros.io.bag_reader import BagReader
+    from uda_ros.mapping.instance_layer import InstanceLayer
     from uda_ros.pipeline.adapt import AdaptRun, run_adapt
     from uda_ros.pipeline.config import AdaptConfig
 
     params = [f"trainer_node:model:={briefly_trained_model}", f"segmentation_node:model:={briefly_trained_model}",
               "trainer_node:epochs:=2", "trainer_node:label_timeout_s:=30.0"]
-    run, rec, _ = run_graph_sh(tmp_path, sim_bag, params, timeout=900)
+    strategies = ("pt", "mc", "ir_g", "ir_i", "ir_gi", "ir_3d")  # the paper's five and the 3D instance layer's
+    run, rec, _ = run_graph_sh(tmp_path, sim_bag, params, timeout=900, options=("--strategies", ",".join(strategies)))
     graph = json.loads((run / "report.json").read_text())
     assert (run / "report.md").is_file() and (run / "pseudo_labels.png").is_file()
 
     offline = run_adapt(AdaptRun(bag=sim_bag, out=tmp_path / "adapt", model=briefly_trained_model,
-                                 config=AdaptConfig(epochs=2)))
+                                 config=AdaptConfig(epochs=2, strategies=strategies)))
     for section in ("pseudo_labels", "adapted"):
         assert set(graph[section]) == set(offline[section]), section
         for strategy, value in offline[section].items():
@@ -193,8 +195,13 @@ def test_run_graph_report_equals_uda_ros_adapt(tmp_path, sim_bag, briefly_traine
     n_adapt = offline["frames"]["adapt"]
     topics = recorded(rec)
     assert [codec.stamp_ns(m) for m in topics["/uda/labels/prediction"]] == [f.stamp_ns for f in frames]
-    for topic in ("/uda/labels/multiview", "/uda/labels/refined/grid", "/uda/labels/refined/informed"):
+    for topic in ("/uda/labels/multiview", "/uda/labels/refined/grid", "/uda/labels/refined/informed",
+                  "/uda/labels/refined/instance3d"):
         assert sorted(codec.stamp_ns(m) for m in topics[topic]) == [f.stamp_ns for f in frames[:n_adapt]], topic
+    assert set(graph["instance_purity"]) == set(offline["instance_purity"])
+    assert abs(graph["coverage"]["ir_3d"] - offline["coverage"]["ir_3d"]) <= 0.02
+    assert graph["config"]["instance_layer"] == offline["config"]["instance_layer"]
+    assert InstanceLayer.load(run / "render" / "instances.npz").num_instances > 0  # for the mesh by instance
     update = topics["/uda/model/update"][-1].data
     assert Path(update).is_file() and Path(update).name == "ir_gi.pt"
     assert "swapped in" in (run / "logs" / "segmentation_node.log").read_text()

@@ -7,7 +7,7 @@ import pytest
 
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics
-from uda_ros.graph.render_rounds import FrameInput, KeyframeBook, collecting, finished, releases
+from uda_ros.graph.render_rounds import FrameInput, KeyframeBook, RoundGate, collecting, finished, releases
 from uda_ros.graph.rounds import KeyframeConfig, Round, RoundConfig
 
 K = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
@@ -71,3 +71,19 @@ def test_what_the_trainers_status_tells_the_render_node():
     assert finished({"round": 1, "state": "failed"}, 2) and not finished({"round": 1, "state": "training"}, 2)
     assert releases({"round": 1, "state": "training"}, 2) and not releases({"round": 1, "state": "collecting"}, 2)
     assert collecting({"round": 1, "state": "collecting"}, rnd) and not collecting({"round": 1, "state": "idle"}, rnd)
+
+
+def test_round_gate_waits_for_the_trainer_unless_it_gave_no_news_and_books_the_final_round():
+    gate = RoundGate(wait_s=60.0)
+    assert gate.wanted(due=False) is None and gate.wanted(due=True) is False
+    assert gate.trainer_idle({}, rounds_started=0, now=0.0) == (True, None)  # no round yet
+    gate.started(Round(0, (1, 2), False, coalesced=2), now=100.0)
+    assert gate.coalesced == 2 and gate.final_round is None
+    training = {"round": 0, "state": "training"}
+    assert gate.trainer_idle(training, 1, now=130.0) == (False, None)
+    assert gate.trainer_idle({"round": 0, "state": "done"}, 1, now=130.0) == (True, None)
+    idle, late = gate.trainer_idle(training, 1, now=161.0)
+    assert idle and late == "trainer has not finished round 0 in 60 s; starting the next"
+    gate.final_requested = True
+    assert gate.wanted(due=False) is True
+    assert gate.started(Round(1, (3,), True), now=200.0) == "" and not gate.final_requested and gate.final_round == 1

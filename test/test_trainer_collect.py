@@ -36,6 +36,24 @@ def test_keyframes_and_test_frames_are_synced_into_their_stores(tmp_path):
     assert inputs.stall_counts()[:2] == (2, 2)  # the announcement and the test colour; one frame each
 
 
+def test_instance_ids_are_kept_with_a_keyframe_only_when_the_sequence_has_both_ground_truths(tmp_path):
+    inputs = TrainerFrames(tmp_path / "a", RGB, PT, GT, capacity=30, instance_topic="/inst")
+    inputs.set_sequence(SequenceInfo(source="bag", frames=4, adapt_frames=2, test_start_ns=300, has_semantic_gt=True,
+                                     has_instance_gt=True))
+    image, ids = np.zeros((2, 2), np.uint8), np.ones((2, 2), np.uint16)
+    for topic, value in ((RGB, image), (PT, image), (GT, image), (TOPIC_KEYFRAME, None)):
+        assert inputs.add(topic, 100, value)[1] is None  # the instance ids still missing
+    assert inputs.add("/inst", 100, ids)[1].stamp_ns == 100
+    assert inputs.frames.get(100, "instance").tolist() == ids.tolist()
+    assert inputs.add("/inst", 300, ids) == (True, None)  # a test frame's: not needed
+    alone = TrainerFrames(tmp_path / "b", RGB, PT, GT, capacity=30, instance_topic="/inst")
+    alone.set_sequence(SequenceInfo(source="bag", frames=4, adapt_frames=2, test_start_ns=300, has_instance_gt=True))
+    assert alone.add("/inst", 100, ids) == (False, None)  # no semantic ground truth: no purity, ids ignored
+    for topic, value in ((RGB, image), (PT, image)):
+        alone.add(topic, 100, value)
+    assert alone.add(TOPIC_KEYFRAME, 100, None)[1].stamp_ns == 100
+
+
 def test_ground_truth_of_an_adapt_frame_is_refused_when_the_sequence_has_none(tmp_path):
     inputs = TrainerFrames(tmp_path, RGB, PT, GT, capacity=30)
     with pytest.raises(InputError, match="has no ground truth"):

@@ -22,6 +22,9 @@ TOPIC_REFINED_MASKS = "/uda/labels/refined/masks"
 #: sensor_msgs/Image mono8 per keyframe, stamped like its Y^IR3D: 1 where a 3D instance painted the pixel
 #: (report.json coverage.ir_3d).
 TOPIC_INSTANCE3D_HIT = "/uda/labels/refined/instance3d/hit"
+#: The render node's instance layer after every round (InstanceLayer.save), relative to the run directory: the
+#: mapper colours its mesh by it (mesh_color instance).
+INSTANCE_LAYER_FILE = "render/instances.npz"
 #: std_msgs/String JSON, latched: the trainer's state of the latest round (collecting, training, done).
 TOPIC_ROUND_STATUS = "/uda/round/status"
 #: std_msgs/Header per synced frame from the mapper: frame_id "integrated" or "skipped" (flow control).

@@ -21,7 +21,7 @@ from foxglove import messages as fm
 from foxglove.messages import Timestamp
 
 from uda_ros.constants import (FRAME_ID_MAP, TOPIC_COLOR, TOPIC_MULTIVIEW, TOPIC_POSE, TOPIC_PREDICTION,
-                               TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED)
+                               TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_REFINED_INSTANCE3D)
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_DIAGNOSTICS, TOPIC_MAP_MESH, TOPIC_ROUND_STATUS
 from uda_ros.graph.progress import read_progress, round_line, status_line
@@ -29,7 +29,8 @@ from uda_ros.io.image_codec import matrix_to_quaternion, quaternion_to_matrix
 
 #: Where the label streams' NYU40-palette images are (uda_ros.graph.color_topic of each label topic).
 LABEL_COLOR_TOPICS = {"Y* (prediction)": TOPIC_PREDICTION + "/color", "Y^MC (multiview)": TOPIC_MULTIVIEW + "/color",
-                      "Y^IR grid": TOPIC_REFINED_GRID + "/color", "Y^IR informed": TOPIC_REFINED_INFORMED + "/color"}
+                      "Y^IR grid": TOPIC_REFINED_GRID + "/color", "Y^IR informed": TOPIC_REFINED_INFORMED + "/color",
+                      "Y^IR3D (instance layer)": TOPIC_REFINED_INSTANCE3D + "/color"}
 #: The camera pose as a transform (map -> camera optical frame), live only: a recording has the PoseStamped.
 TOPIC_TF = "/tf"
 #: The nodes' own counters (RUN_DIR/status, uda_ros.graph.progress) as JSON, live only.
@@ -195,7 +196,7 @@ def progress_message(run_dir: Path) -> dict[str, Any]:
 
 
 def layout():
-    """The Foxglove layout of config/foxglove_layout.json: the colour image and the four label streams, the 3D
+    """The Foxglove layout of config/foxglove_layout.json: the colour image and the five label streams, the 3D
     scene (mesh, camera pose, map frame), the trainer's progress and the nodes' /diagnostics. Topic names are the
     ROS topics'."""
     import foxglove.layouts as fl

@@ -124,6 +124,38 @@ class KeyframeBook:
         write_json(self.state_path, {"scheduler": self.scheduler.to_dict(), "selector": self.selector.to_dict()})
 
 
+@dataclass
+class RoundGate:
+    """When the render node starts a round: one is due (or the final one was asked for on /uda/adapt) and the
+    trainer has finished the round before, or gave no news of it for wait_s. Counts what the progress reports."""
+
+    wait_s: float
+    final_requested: bool = False
+    final_round: int | None = None  # index of the final round, once started
+    coalesced: int = 0  # due rounds folded into later ones while the trainer was busy
+    started_at: float = -float("inf")  # monotonic time the last round started
+
+    def wanted(self, due: bool) -> bool | None:
+        """None: no round now; else whether the round to start is the final one."""
+        return True if self.final_requested else (False if due else None)
+
+    def trainer_idle(self, status: Mapping[str, Any], rounds_started: int, now: float) -> tuple[bool, str | None]:
+        """(whether the next round may start, the warning to log when it starts without the trainer's news)."""
+        if finished(status, rounds_started):
+            return True, None
+        if now - self.started_at > self.wait_s:
+            return True, f"trainer has not finished round {rounds_started - 1} in {self.wait_s:.0f} s; starting the next"
+        return False, None
+
+    def started(self, rnd: Round, now: float) -> str:
+        """Books the round just started; returns its log line's tail (the due rounds folded into it)."""
+        if rnd.final:
+            self.final_requested, self.final_round = False, rnd.index
+        self.started_at = now
+        self.coalesced += rnd.coalesced
+        return f", {rnd.coalesced} due round(s) coalesced into it (the trainer was busy)" if rnd.coalesced else ""
+
+
 def releases(status: Mapping[str, Any], rounds_started: int) -> bool:
     """The trainer took the last round started (its keyframes may be dropped by the cap again)."""
     return status.get("round") == rounds_started - 1 and status.get("state") in ("training", *OVER)

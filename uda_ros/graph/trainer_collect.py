@@ -18,13 +18,15 @@ from uda_ros.graph.sync import ExactStampSync, Match
 
 
 class TrainerFrames:
-    """Colour, Y* and ground truth of every announced keyframe (frames/) and colour and ground truth of the test
-    frames (test/), each exact-stamp synced into its store under state_dir; the syncs follow the sequence
-    description (ground truth or not)."""
+    """Colour, Y* and ground truth (semantic, and instance ids when the sequence has both: report.json
+    instance_purity) of every announced keyframe (frames/) and colour and ground truth of the test frames (test/),
+    each exact-stamp synced into its store under state_dir; the syncs follow the sequence description."""
 
-    def __init__(self, state_dir: Path, color_topic: str, pred_topic: str, gt_topic: str, capacity: int) -> None:
+    def __init__(self, state_dir: Path, color_topic: str, pred_topic: str, gt_topic: str, capacity: int,
+                 instance_topic: str | None = None) -> None:
         self.color_topic, self.pred_topic, self.gt_topic, self.capacity = color_topic, pred_topic, gt_topic, capacity
-        self.names = {color_topic: "rgb", pred_topic: "pt", gt_topic: "gt"}
+        self.instance_topic = instance_topic
+        self.names = {color_topic: "rgb", pred_topic: "pt", gt_topic: "gt", instance_topic: "instance"}
         self.frames = FrameStore(Path(state_dir) / "frames")
         self.test = FrameStore(Path(state_dir) / "test")
         self.arrived = 0  # keyframe announcements and test colour heard, for the stall check
@@ -33,6 +35,8 @@ class TrainerFrames:
 
     def _make_syncs(self) -> None:
         gt = [self.gt_topic] if self.sequence.has_semantic_gt else []
+        if gt and self.sequence.has_instance_gt and self.instance_topic:
+            gt.append(self.instance_topic)
         self.keyframe_sync = ExactStampSync([self.color_topic, self.pred_topic, TOPIC_KEYFRAME, *gt],
                                             capacity=self.capacity)
         self.test_sync = ExactStampSync([self.color_topic, self.gt_topic], capacity=self.capacity)
@@ -55,6 +59,8 @@ class TrainerFrames:
         if test and topic in (self.color_topic, self.gt_topic):
             match, store = self.test_sync.add(topic, stamp, value), self.test
         elif not test:
+            if topic == self.instance_topic and topic not in self.keyframe_sync.topics:
+                return test, None  # instance ids without semantic ground truth: no purity to score
             if topic not in self.keyframe_sync.topics:
                 raise InputError(f"{topic}: message at {stamp} ns for an adapt frame, but {TOPIC_SEQUENCE} says "
                                  "the sequence has no ground truth; skipped")

@@ -201,8 +201,17 @@ def gather_round(rnd: Round, frames: FrameStore, labels: FrameStore, cfg: AdaptC
     # The pixels a 3D instance painted, when Y^IR3D is made (all of a round's, or coverage.ir_3d is left out).
     painted = _hit_masks(rnd, stamps, images, labels, INSTANCE_HIT, log) if INSTANCE_SET in sets else []
     confidence = label_sets.pop(MC_CONFIDENCE, [])
+    # Instance ground truth of every keyframe, or none (instance_purity scores a round's keyframes all or not at all).
+    instances = [_fitting(frames, s, "instance", rgb.shape[:2]) for s, rgb in zip(stamps, images, strict=True)]
     return stamps, RoundData(images, label_sets, gts, hits=hits, confidence=confidence,
+                             instances=instances if all(x is not None for x in instances) else [],
                              instance_hits=painted if all(h is not None for h in painted) else [])
+
+
+def _fitting(store: FrameStore, stamp: int, name: str, hw: tuple[int, int]) -> np.ndarray | None:
+    """The stored array `name` of a keyframe when it has one of its colour image's size, else None."""
+    array = store.get(stamp, name) if store.has(stamp, name) else None
+    return array if array is not None and array.shape == hw else None
 
 
 def _hit_masks(rnd: Round, stamps: Sequence[int], images: Sequence[np.ndarray], labels: FrameStore, name: str,

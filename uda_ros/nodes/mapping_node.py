@@ -15,7 +15,8 @@ from pathlib import Path
 
 from uda_ros.constants import FRAME_ID_MAP
 from uda_ros.errors import InputError
-from uda_ros.graph import SERVICE_MAP_SNAPSHOT, TOPIC_MAP_INTEGRATED, TOPIC_MAP_MESH, TOPIC_SEQUENCE
+from uda_ros.graph import (INSTANCE_LAYER_FILE, SERVICE_MAP_SNAPSHOT, TOPIC_MAP_INTEGRATED, TOPIC_MAP_MESH,
+                           TOPIC_SEQUENCE)
 from uda_ros.graph.params.mapping import MappingParams
 from uda_ros.graph.rounds import SequenceInfo
 from uda_ros.graph.sync import ExactStampSync
@@ -55,7 +56,7 @@ class MappingNode(UdaNode[MappingParams]):
         self._mesh_shown = (0, None)  # (frames, instance layer) of the last mesh; an empty map has no mesh to show
         self.instances = None
         if p.mesh_color == "instance":
-            path = Path(p.instances_file) if p.instances_file else Path(p.run_dir) / "render" / "instances.npz"
+            path = Path(p.instances_file) if p.instances_file else Path(p.run_dir) / INSTANCE_LAYER_FILE
             self.instances = InstanceFile(path, self.get_logger().info, lambda line: self.warn(str(path), line))
         self.sync = ExactStampSync([self.depth_topic, self.pose_topic, self.pred_topic], capacity=p.sync_capacity)
         self.received = 0  # frame parts that arrived, for the stall check

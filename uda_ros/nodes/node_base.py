@@ -4,6 +4,7 @@ throttled warnings, worker threads and close()."""
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
@@ -40,6 +41,17 @@ class UdaNode(Node, Generic[P]):
         (runtime.guarded); qos: the node's stream_qos unless given."""
         return self.create_subscription(ros_type(msgtype), topic, guarded(self, self.warn, topic, callback),
                                         qos or self.stream_qos, raw=True)
+
+    def wait_until(self, condition: Callable[[], bool], timeout_s: float = float("inf"), poll_s: float = 0.05) -> bool:
+        """Polls `condition` from a worker: True once it holds, False when timeout_s passed or the node stops."""
+        deadline = time.monotonic() + timeout_s
+        while not self.stopping.is_set():
+            if condition():
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            self.stopping.wait(poll_s)
+        return False
 
     def start_worker(self, target: Callable[[], None], name: str = "worker") -> threading.Thread:
         """A daemon thread for work too long for a callback; one that dies takes the node down (runtime.run)."""

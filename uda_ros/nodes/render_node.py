@@ -1,4 +1,4 @@
-"""Label rendering node: selects the adapt keyframes, runs the adaptation rounds, renders Y^MC.
+"""Label rendering node: selects the adapt keyframes, runs the adaptation rounds, renders Y^MC (and Y^IR3D).
 
 Keyframes are chosen from the adapt frames (rounds.KeyframeSelector), stored (pose, intrinsics) in
 RUN_DIR/render/keyframes and announced on /uda/keyframe so the refine and trainer nodes keep their
@@ -6,12 +6,11 @@ colour. A frame is seen on camera_info and pose; one whose stamp never gets a po
 later pose arrives, or at the end of the sequence) is a keyframe without pose, rendered all
 unlabeled, as `uda-ros adapt` does. A round (rounds.RoundScheduler: every_n_keyframes, or the /uda/adapt
 service at the end of the sequence) asks the mapper for a fresh snapshot, announces itself on
-/uda/round, waits until the trainer is collecting it, and publishes Y^MC of the round's keyframes
-on /uda/labels/multiview with the keyframe's stamp. A new round waits for the trainer to finish the
-previous one: rounds that fall due meanwhile are coalesced into it. In continual "previous" mode a
-round renders only its new keyframes and the replay memory (rounds.RoundScheduler), and with
-keyframe_cap the oldest keyframes not in the memory are dropped (announced on /uda/keyframe/drop).
-State (keyframes, rounds) is saved after every change, so a restart resumes.
+/uda/round, waits until the trainer is collecting it, and publishes the round's labels with each keyframe's
+stamp (render_outputs.RoundOutput). A new round waits for the trainer to finish the previous one
+(render_rounds.RoundGate): rounds that fall due meanwhile are coalesced into it. In continual "previous" mode a
+round renders only its new keyframes and the replay memory, and with keyframe_cap the oldest keyframes not in
+the memory are dropped (announced on /uda/keyframe/drop). State is saved after every change: a restart resumes.
 """
 
 from __future__ import annotations
@@ -25,21 +24,20 @@ from pathlib import Path
 import numpy as np
 
 from uda_ros.errors import InputError
-from uda_ros.graph import (SERVICE_ADAPT, SERVICE_MAP_SNAPSHOT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_ROUND,
+from uda_ros.graph import (SERVICE_ADAPT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_ROUND,
                            TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
 from uda_ros.graph.params.render import RenderParams
 from uda_ros.graph.pose_match import Offer
-from uda_ros.graph.render_rounds import FrameInput, KeyframeBook, collecting, finished, releases
-from uda_ros.graph.rounds import Round, SequenceInfo, parse_round_status
+from uda_ros.graph.render_rounds import FrameInput, KeyframeBook, RoundGate, collecting, releases
+from uda_ros.graph.rounds import SequenceInfo, parse_round_status
 from uda_ros.graph.sync import TimeJump
 from uda_ros.io import image_codec as codec
-from uda_ros.mapping.label_renderer import LabelRenderer
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
 from uda_ros.nodes.messages import (HEADER, TRIGGER, decode, latched_qos, ros_type, stamp_header, state_qos,
                                     stream_qos, string)
 from uda_ros.nodes.node_base import UdaNode
-from uda_ros.nodes.render_outputs import InstanceOutput, MultiviewOutput
-from uda_ros.nodes.runtime import call_trigger, report_progress, run, watch_stall
+from uda_ros.nodes.render_outputs import MapSnapshots, RoundOutput
+from uda_ros.nodes.runtime import report_progress, run, watch_stall
 
 
 class RenderNode(UdaNode[RenderParams]):
@@ -47,7 +45,6 @@ class RenderNode(UdaNode[RenderParams]):
         super().__init__("render_node", RenderParams)
         p = self.params
         run_dir = Path(p.run_dir)
-        self.snapshot_path = Path(p.snapshot) if p.snapshot else run_dir / "mapping" / "map.npz"
         self.book = KeyframeBook(run_dir / "render", p.rounds, p.keyframes)
         if self.book.resumed:
             self.get_logger().info(f"resumed: {len(self.book.scheduler.keyframes)} keyframes, "
@@ -55,21 +52,15 @@ class RenderNode(UdaNode[RenderParams]):
         self.sequence = SequenceInfo()
         self.trainer_status: dict = {}
         self.frames = FrameInput(p.camera_info_topic, p.pose_topic)
-        self._final_requested = False
-        self.rendered = 0  # Y^MC published, over all rounds
-        self.render_s = 0.0  # summed ray-casting time, as `uda-ros adapt` times its render stage
-        self._round_started_at = 0.0
-        self._final_round: int | None = None  # index of the final round, once started
-        self._coalesced = 0  # due rounds folded into later ones while the trainer was busy
+        self.gate = RoundGate(p.round_wait_s)
         self._lock = threading.Lock()
         self._wake = threading.Event()
 
         self._keyframe_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME, stream_qos(100))
         self._drop_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME_DROP, stream_qos(100))
         self._round_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_ROUND, latched_qos())
-        self._multiview = MultiviewOutput(self, p)
-        self._instances = InstanceOutput(self, p) if p.instance_layer else None
-        self._snapshot_client = self.create_client(ros_type(TRIGGER), SERVICE_MAP_SNAPSHOT)
+        self.output = RoundOutput(self, p)
+        self._snapshots = MapSnapshots(self, p)
         self.create_service(ros_type(TRIGGER), SERVICE_ADAPT, self._on_adapt)
         self.subscribe(codec.STRING, TOPIC_SEQUENCE, self._on_sequence, state_qos())
         self.subscribe(codec.STRING, TOPIC_ROUND_STATUS, self._on_status, state_qos())
@@ -79,12 +70,11 @@ class RenderNode(UdaNode[RenderParams]):
                             lambda: (self.frames.frames_in, self.book.offers,
                                      f"camera_info and pose: {self.frames.jumps.stats.describe()}"))
         self._write_progress = report_progress(self, run_dir, lambda: {
-            "stall": stall.stalled, "keyframes": len(self.book.scheduler.keyframes), "rendered": self.rendered,
-            "render_s": round(self.render_s, 2), "mc_fill": p.mc_fill,
-            "rounds_started": self.book.scheduler.rounds_started, "coalesced": self._coalesced,
-            "dropped": self.book.scheduler.dropped, **(self._instances.progress() if self._instances else {}),
+            "stall": stall.stalled, "keyframes": len(self.book.scheduler.keyframes), **self.output.progress(),
+            "mc_fill": p.mc_fill, "rounds_started": self.book.scheduler.rounds_started, "coalesced": self.gate.coalesced,
+            "dropped": self.book.scheduler.dropped,
             # The trainer's state as heard here: on a host without the trainer, run_graph.sh waits for the final round.
-            "final_round": self._final_round, "trainer": self.trainer_status})
+            "final_round": self.gate.final_round, "trainer": self.trainer_status})
         self.start_worker(self._round_loop, "rounds")
         self.create_timer(p.log_period_s, self._report)
 
@@ -155,7 +145,7 @@ class RenderNode(UdaNode[RenderParams]):
             for stamp, pose in self.frames.poses.end():
                 self._offer_locked(stamp, pose)
             n = len(self.book.scheduler.keyframes)
-            self._final_requested = n > 0
+            self.gate.final_requested = n > 0
         response.success = n > 0
         response.message = (f"final round requested over {n} keyframes" if n else "no keyframes yet: nothing to adapt on")
         self.get_logger().info(f"/uda/adapt: {response.message}")
@@ -164,25 +154,19 @@ class RenderNode(UdaNode[RenderParams]):
 
     # --- rounds -------------------------------------------------------------------------------------
 
-    def _trainer_idle(self) -> bool:
-        """The trainer has finished the last round started (or never got one, or gave no news for too long)."""
-        started = self.book.scheduler.rounds_started
-        if finished(self.trainer_status, started):
-            return True
-        if time.monotonic() - self._round_started_at > self.params.round_wait_s:
-            self.get_logger().warning(f"trainer has not finished round {started - 1} in "
-                                      f"{self.params.round_wait_s:.0f} s; starting the next")
-            return True
-        return False
-
     def _round_loop(self) -> None:
         while not self.stopping.is_set():
             self._wake.wait(1.0)
             self._wake.clear()
             with self._lock:
-                final = self._final_requested
-                wanted = final or self.book.scheduler.due()
-            if wanted and self._trainer_idle():
+                final = self.gate.wanted(self.book.scheduler.due())
+            if final is None:
+                continue
+            idle, late = self.gate.trainer_idle(self.trainer_status, self.book.scheduler.rounds_started,
+                                                time.monotonic())
+            if late:
+                self.get_logger().warning(late)
+            if idle:
                 try:
                     self._run_round(final)
                 except InputError as exc:
@@ -190,69 +174,28 @@ class RenderNode(UdaNode[RenderParams]):
                     self.stopping.wait(5.0)
                     self._wake.set()
 
-    def _snapshot(self) -> Path:
-        """A fresh snapshot from the mapper, else the last one on disk."""
-        timeout = self.params.snapshot_timeout_s
-        try:
-            response = call_trigger(self._snapshot_client, min(5.0, timeout), timeout)
-        except TimeoutError as exc:
-            self.get_logger().warning(f"mapper snapshot: {exc}; using {self.snapshot_path}")
-        else:
-            if response.success:
-                return Path(response.message)
-            self.get_logger().warning(f"mapper snapshot failed ({response.message}); using {self.snapshot_path}")
-        if not self.snapshot_path.exists():
-            raise InputError(f"{self.snapshot_path}: no map snapshot to render from")
-        return self.snapshot_path
-
     def _run_round(self, final: bool) -> None:
         t0 = time.perf_counter()
-        path = self._snapshot()
+        path = self._snapshots.fetch()
         tsdf = SemanticTSDF.load(path)
         with self._lock:
             rnd = self.book.start_round(final)
-            self._final_requested = self._final_requested and not final
-        if final:
-            self._final_round = rnd.index
+            folded = self.gate.started(rnd, time.monotonic())
         rnd = dataclasses.replace(rnd, map_snapshot=str(path), map_frames_integrated=tsdf.frames_integrated,
                                   voxel_size=tsdf.cfg.voxel_size)
-        self._round_started_at = time.monotonic()
-        self._coalesced += rnd.coalesced
         self._round_pub.publish(string(rnd.to_json()))
-        folded = f", {rnd.coalesced} due round(s) coalesced into it (the trainer was busy)" if rnd.coalesced else ""
         self.get_logger().info(f"round {rnd.index} ({'final' if final else 'online'}, {rnd.continual}): "
                                f"{len(rnd.keyframes)} keyframes ({len(rnd.replay)} replayed), "
                                f"map of {tsdf.frames_integrated} frames{folded}")
-        self._await_collecting(rnd)
-        renderer = LabelRenderer(tsdf, self.params.render)
-        if self._instances is not None:
-            self._instances.start(tsdf)
-        for stamp in rnd.keyframes:
-            if self.stopping.is_set():
-                return
-            # No pose: all unlabeled, published so the round is complete; the trainer skips it (rnd.unposed).
-            camera, pose = self.book.view(stamp)
-            t_render = time.perf_counter()
-            out = renderer.render(camera, pose)
-            self.render_s += time.perf_counter() - t_render
-            if self._instances is not None:
-                self._instances.view(stamp, out, camera, pose)
-            self._multiview.publish(out, stamp)
-            self.rendered += 1
+        if not self.wait_until(lambda: collecting(self.trainer_status, rnd), self.params.handshake_timeout_s):
+            self.get_logger().warning(f"trainer did not acknowledge round {rnd.index} in "
+                                      f"{self.params.handshake_timeout_s:.0f} s; publishing Y^MC anyway")
+        if not self.output.publish_mc(tsdf, rnd.keyframes, self.book.view):
+            return
         self._write_progress()  # at once: the trainer's report takes the render time from it
         self.get_logger().info(f"round {rnd.index}: Y^MC of {len(rnd.keyframes)} keyframes published "
                                f"({time.perf_counter() - t0:.1f} s)")
-        if self._instances is not None:
-            self._instances.finish(rnd.index, self.stopping)
-
-    def _await_collecting(self, rnd: Round) -> None:
-        deadline = time.monotonic() + self.params.handshake_timeout_s
-        while time.monotonic() < deadline and not self.stopping.is_set():
-            if collecting(self.trainer_status, rnd):
-                return
-            time.sleep(0.05)
-        self.get_logger().warning(f"trainer did not acknowledge round {rnd.index} in "
-                                  f"{self.params.handshake_timeout_s:.0f} s; publishing Y^MC anyway")
+        self.output.publish_instances(rnd.index)
 
     def _report(self) -> None:
         status, scheduler = self.trainer_status, self.book.scheduler

@@ -70,7 +70,7 @@ class TrainerNode(UdaNode[TrainerParams]):
         self.state_dir = self.run_dir / "trainer"
         self.record = RoundRecord(self.state_dir)
         self.inputs = TrainerFrames(self.state_dir, color_topic, p.prediction_topic, p.semantic_gt_topic,
-                                    p.sync_capacity)
+                                    p.sync_capacity, p.instance_gt_topic)
         self.frames, self.test = self.inputs.frames, self.inputs.test  # what train_round reads
         self.round: Round | None = None  # the round being collected or trained
         self._state, self._state_round, self._state_final = "idle", None, False
@@ -94,6 +94,8 @@ class TrainerNode(UdaNode[TrainerParams]):
         self.subscribe(color_type, color_topic, self._on_frame_part(color_topic, color_type, codec.decode_color))
         for topic in (p.prediction_topic, p.semantic_gt_topic):
             self.subscribe(codec.IMAGE, topic, self._on_frame_part(topic, codec.IMAGE, codec.decode_mono8))
+        self.subscribe(codec.IMAGE, p.instance_gt_topic,
+                       self._on_frame_part(p.instance_gt_topic, codec.IMAGE, codec.decode_instance))
         self.subscribe(HEADER, TOPIC_KEYFRAME, self._on_frame_part(TOPIC_KEYFRAME, HEADER, None), stream_qos(100))
         labels = {"mc": p.multiview_topic, "ir_g": p.grid_topic, "ir_i": p.informed_topic, MC_HIT: TOPIC_MULTIVIEW_HIT,
                   MC_CONFIDENCE: TOPIC_MULTIVIEW_CONFIDENCE, INSTANCE_SET: p.instance3d_topic,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from uda_ros.constants import (TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
+from uda_ros.constants import (TOPIC_INSTANCE_GT, TOPIC_MODEL_UPDATE, TOPIC_MULTIVIEW,
                                TOPIC_PREDICTION, TOPIC_REFINED_GRID, TOPIC_REFINED_INFORMED, TOPIC_REFINED_INSTANCE3D,
                                TOPIC_SEMANTIC_GT)
 from uda_ros.graph import TOPIC_MODEL_CHUNKS
@@ -59,6 +59,8 @@ class TrainerParams(StreamParams, FaultParams, ColorInputParams, AdaptParams):
     model: str = param("", "source checkpoint every strategy is fine-tuned from (empty: the committed default)")
     prediction_topic: str = param(TOPIC_PREDICTION, "Y* of the current model")
     semantic_gt_topic: str = param(TOPIC_SEMANTIC_GT, "mono8 ground truth (evaluation only)")
+    instance_gt_topic: str = param(TOPIC_INSTANCE_GT, "16UC1 instance ids (evaluation only: report.json "
+                                                      "instance_purity)")
     multiview_topic: str = param(TOPIC_MULTIVIEW, "Y^MC")
     grid_topic: str = param(TOPIC_REFINED_GRID, "Y^IR grid")
     informed_topic: str = param(TOPIC_REFINED_INFORMED, "Y^IR informed")

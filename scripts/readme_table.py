@@ -25,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from uda_ros.eval.table import leader, mean_se  # noqa: E402
+from uda_ros.errors import InputError  # noqa: E402
+from uda_ros.eval.table import by_scene, leader, mean_se, table_runs  # noqa: E402
 from uda_ros.mapping.config import MapConfig  # noqa: E402
 
 #: The tables the README shows; when new tables are committed, point these at them and rerun the script.
@@ -72,27 +73,32 @@ def _method_config(report: dict, provenance: dict) -> dict:
 
 
 def load_table(table_dir: Path) -> Table:
+    """The runs of a table directory (eval/table.py's loader: checked reports, one a room and training seed),
+    with the commit and configuration they were made with."""
     sidecar = table_dir / "provenance.json"
     recorded = json.loads(sidecar.read_text()) if sidecar.exists() else {}
-    rooms: dict[str, list[dict]] = {}
+    try:
+        rooms = by_scene(table_runs(table_dir))
+    except InputError as exc:
+        raise SystemExit(f"readme_table: {exc}") from None
     commits, seeds, configs = set(), set(), {}
-    for path in sorted(table_dir.glob("**/report.json")):
-        report = json.loads(path.read_text())
+    for run in (run for runs in rooms.values() for run in runs):
+        path, report = run.path / "report.json", run.report
         prov = report.get("provenance") or recorded
         if "commit" not in prov:
             raise SystemExit(f"readme_table: {path} has no provenance and {sidecar} no commit")
+        if run.seeds == (None,):
+            raise SystemExit(f"readme_table: {path} records no training seed (config.seed)")
         commits.add(prov["commit"][:7] + ("+dirty" if prov.get("dirty") else ""))
-        seeds.add(int(report["config"]["seed"]))
+        seeds.update(run.seeds)
         cfg = _method_config(report, prov)
         configs[json.dumps(cfg, sort_keys=True, default=str)] = path
-        rooms.setdefault(path.parent.name, []).append(report)
-    if not rooms:
-        raise SystemExit(f"readme_table: no report.json under {table_dir}")
     if len(configs) > 1:
         a, b = (json.loads(c) for c in list(configs)[:2])
         diff = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
         raise SystemExit(f"readme_table: {table_dir} holds reports of different configurations ({', '.join(diff)})")
-    return Table(rooms, tuple(sorted(commits)), json.loads(next(iter(configs))), tuple(sorted(seeds)))
+    return Table({name: [run.report for run in runs] for name, runs in rooms.items()}, tuple(sorted(commits)),
+                 json.loads(next(iter(configs))), tuple(sorted(seeds)))
 
 
 def _room_id(run_dir_name: str) -> int:

@@ -6,7 +6,7 @@ import pytest
 from uda_ros.errors import InputError
 from uda_ros.eval.figure_rows import load_figure_rows, save_figure_rows
 from uda_ros.eval.report import render_markdown
-from uda_ros.eval.table import load_runs, markdown_table, seed_spread, write_table
+from uda_ros.eval.table import load_runs, markdown_table, seed_spread, table_runs, write_table
 
 
 def _run(tmp_path, name, pseudo, adapted):
@@ -56,6 +56,8 @@ def test_bad_run_dirs(tmp_path):
     (tmp_path / "report.json").write_text("{not json")
     with pytest.raises(InputError, match="not a valid report"):
         load_runs([tmp_path])
+    with pytest.raises(InputError, match="no report.json under it"):
+        table_runs(tmp_path / "table")
 
 
 def test_report_markdown_bolds_best():
@@ -181,6 +183,28 @@ def test_runs_of_different_configurations_are_refused_unless_allowed(tmp_path, c
     out = capsys.readouterr().out
     assert "Mixed configurations (--allow-mixed)" in out and "- adapt.epochs: configuration" in out
     assert " 10; configuration " in out and out.count("- ") >= 1 and "adapt.seed" not in out
+
+
+def test_ir_3d_columns_and_a_table_of_confidence_weighted_runs(tmp_path):
+    """IR_3D (Y^IR3D) is a column of both sections where run; weighted runs make a table of their own, and
+    one with unweighted runs is refused (uda_ros/eval/published.py keeps them apart)."""
+    a = _run(tmp_path, "a", {"pt": 40.0, "mc": 50.0, "ir_3d": 55.0}, {"pt": 40.0, "mc": 45.0, "ir_3d": 49.5})
+    report = json.loads((a / "report.json").read_text())
+    report["instance_purity"] = {s: {"purity": 80.0, "wrong": 10.0} for s in ("mc", "ir_3d")}
+    (a / "report.json").write_text(json.dumps(report))
+    text = write_table(load_runs([a]), None)
+    assert "| scene | PT | MC | Δ vs PT | IR_3D | Δ vs MC |" in text
+    assert "| a | 40.0 | 50.0 | +25.0% | 55.0 | +10.0% |" in text  # Y^IR3D in the pseudo-label table
+    assert "| a | 40.0 | 45.0 | +12.5% | 49.5 | +10.0% |" in text and "Y^IR3D purity | Y^IR3D wrong" in text
+    weighted = [_provenanced_run(tmp_path, n, 0, {"mc": 41.0, "ir_gi": 43.0, "ir_3d": 42.0},
+                                 strategies=("mc", "ir_gi", "ir_3d"), pseudo_weight="confidence") for n in "ab"]
+    text = write_table(load_runs(weighted), None, sections=("adapted",))
+    assert "(2 runs). Commits" in text and "| scene | MC | IR_GI | Δ vs MC | IR_3D | Δ vs MC |" in text
+    assert "| **average** | 41.0 ± 0.0 | **43.0 ± 0.0** | +4.9% | 42.0 ± 0.0 | +2.4% |" in text
+    plain = _provenanced_run(tmp_path / "plain", "a", 0, {"mc": 40.0, "ir_gi": 42.0, "ir_3d": 41.0},
+                             strategies=("mc", "ir_gi", "ir_3d"))
+    with pytest.raises(InputError, match="2 configurations"):
+        write_table(load_runs([*weighted, plain]), None)
 
 
 def test_reports_without_provenance_are_an_unknown_configuration(tmp_path):

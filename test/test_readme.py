@@ -57,8 +57,13 @@ def test_reports_of_different_configurations_are_refused(readme_table, tmp_path)
         run = tmp_path / room
         run.mkdir()
         (run / "report.json").write_text(
-            '{"config": {"seed": 0, "epochs": %d}, "provenance": {"commit": "0123456789"}}' % epochs)
+            '{"config": {"seed": 0, "epochs": %d}, "provenance": {"commit": "0123456789"}, "adapted": {"pt": 40.0}}'
+            % epochs)
     with pytest.raises(SystemExit, match="different configurations.*epochs"):
+        readme_table.load_table(tmp_path)
+    # the loader is eval/table.py's: a file that is no report is refused, naming it
+    (tmp_path / "target_seed2" / "report.json").write_text('{"config": {"seed": 0}}')
+    with pytest.raises(SystemExit, match="target_seed2/report.json: holds neither pseudo_labels nor adapted"):
         readme_table.load_table(tmp_path)
 
 

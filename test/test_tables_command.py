@@ -18,8 +18,27 @@ def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
     assert len(commands) == sum(line.startswith("# ") for line in lines)  # a label above each command
     adapts = [c for c in commands if c.startswith("uda-ros adapt")]
     rooms, trains = len(seeds.TARGET_EVAL_SEEDS), len(seeds.TRAINING_SEEDS)
-    assert len(adapts) == 2 * rooms * trains + len(seeds.BUILDING_EVAL_SEEDS)  # same + cross, and offline buildings
+    # same + cross (every training seed, and the weighted runs of the first), and the offline buildings
+    assert len(adapts) == 2 * rooms * (trains + 1) + len(seeds.BUILDING_EVAL_SEEDS)
     assert all("--keep-current" in c for c in adapts)
+    main_runs = [c for c in adapts if "_5cm/" in c]
+    weighted = [c for c in adapts if "--pseudo-weight" in c]
+    assert len(main_runs) == 2 * rooms * trains and len(weighted) == 2 * rooms
+    assert all("--strategies pt,mc,ir_g,ir_i,ir_gi,ir_3d " in c for c in main_runs)
+    # PT does not train: the weighted runs fine-tune the others again, first training seed, directories of their own
+    assert all("--strategies mc,ir_g,ir_i,ir_gi,ir_3d --pseudo-weight confidence " in c and "--seed 0 " in c
+               and "_5cm_confidence/train_seed0/" in c for c in weighted)
+    assert lines[:4] == [
+        "## rooms 300,301,302,303,304,305,306,307,308,309: pt,mc,ir_g,ir_i,ir_gi,ir_3d with training seeds 0, 1, 2",
+        "## --pseudo-weight confidence: mc,ir_g,ir_i,ir_gi,ir_3d with training seed 0, tables of their own "
+        "(<protocol>_5cm_confidence)",
+        "## cost: 216 fine-tunings a protocol, 1.64 x the paper's five strategies alone (2.45 x with every training "
+        "seed weighted)",
+        f"## {len(commands)} steps: 23 sim, {len(adapts)} adapt, 9 table, 3 graph"]
+    # no step touches a room or building of development, pre-training or the domain gap
+    development = {*seeds.TARGET_DEV_SEEDS, *seeds.BUILDING_DEV_SEEDS, *seeds.SOURCE_TRAIN_SEEDS,
+                   *seeds.SOURCE_EVAL_SEEDS, *seeds.TARGET_GAP_SEEDS}
+    assert not development & {int(n) for c in commands for n in re.findall(r"(?:target_seed|building/?)(\d+)", c)}
     used = {int(n) for c in commands for n in re.findall(r"--seed (\d+) ", c + " ") if "sim" in c}
     assert used == set(seeds.TARGET_EVAL_SEEDS) | set(seeds.BUILDING_EVAL_SEEDS)
     assert {int(n) for c in adapts for n in re.findall(r"--seed (\d+)", c)} == set(seeds.TRAINING_SEEDS)
@@ -32,9 +51,14 @@ def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
         assert re.findall(r"-p (\S+)", c) == ["bag_player_node:pause_for_rounds:=true",
                                               "bag_player_node:test_rate:=0.0"]
     tables = [c for c in commands if c.startswith("uda-ros table ")]
-    assert [c.rsplit("/", 1)[1] for c in tables] == ["same_5cm", "pseudo_labels_5cm", "cross_5cm"]
+    assert [c.rsplit("/", 1)[1] for c in tables] == ["same_5cm", "same_5cm_confidence", "pseudo_labels_5cm",
+                                                     "cross_5cm", "cross_5cm_confidence"]
     assert tables[0].count("/report.json") == 0 and tables[0].count("target_seed") == rooms * trains
-    assert "--sections pseudo_labels" in tables[1] and tables[1].count("train_seed0/") == rooms
+    # no table mixes weighted and unweighted runs; a weighted run's pseudo-labels are the unweighted one's
+    assert all(c.count("_5cm_confidence/train_seed0/") == c.count("target_seed") == rooms
+               and "--sections adapted" in c for c in tables[1::3])
+    assert not any("_confidence" in c for c in tables[::3] + [tables[2]])
+    assert "--sections pseudo_labels" in tables[2] and tables[2].count("train_seed0/") == rooms
     # one table a building, and their summary (mean ± standard error over the buildings)
     assert sum("building_table.py" in c for c in commands) == len(seeds.BUILDING_EVAL_SEEDS) + 1
     assert commands[-1].count("runs/published/building/") == len(seeds.BUILDING_EVAL_SEEDS)
@@ -44,6 +68,10 @@ def test_one_table_a_held_lock_and_bad_choices_are_one_line_and_exit_2(tmp_path,
     assert main(["tables", "--tables", "cross", "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "same_5cm" not in out and "run_graph.sh" not in out and "cross_5cm" in out
+    assert main(["tables", "--tables", "pseudo_labels", "--dry-run"]) == 0
+    out = capsys.readouterr().out  # the pseudo-label table needs no weighted run
+    assert "confidence" not in out and out.count("uda-ros adapt") == len(seeds.TARGET_EVAL_SEEDS) * len(
+        seeds.TRAINING_SEEDS)
     for args, message in ((["--all", "--tables", "same"], "one of them"), ([], "give --all"),
                           (["--tables", "same,rooms"], "unknown rooms")):
         assert main(["tables", *args, "--dry-run"]) == 2

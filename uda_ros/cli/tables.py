@@ -47,8 +47,12 @@ def run(args: argparse.Namespace) -> int:
     tables = TABLES if args.all else tuple(t.strip() for t in args.tables.split(",") if t.strip())
     if bad := [t for t in tables if t not in TABLES]:
         raise InputError(f"--tables: unknown {','.join(bad)} (choose from {', '.join(TABLES)})")
-    steps = Plan().steps(Paths(root=ROOT, out=args.out.resolve()), tables)
+    plan = Plan()
+    steps = plan.steps(Paths(root=ROOT, out=args.out.resolve()), tables)
     if args.dry_run:
+        kinds = {kind: sum(s.kind == kind for s in steps) for kind in dict.fromkeys(s.kind for s in steps)}
+        for line in [*plan.summary(tables), f"{len(steps)} steps: " + ", ".join(f"{n} {k}" for k, n in kinds.items())]:
+            print(f"## {line}")
         for i, step in enumerate(steps, 1):
             print(f"# {i}/{len(steps)} {step.label}" + (" (kept when up to date)" if step.kind == "graph" else ""))
             print(shlex.join(step.argv))

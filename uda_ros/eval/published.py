@@ -6,36 +6,68 @@ walk), never a method setting. A step that is up to date is kept: `uda-ros sim -
 bag, `uda-ros adapt --keep-current` a run whose provenance records this code, configuration and inputs
 (eval/provenance.py), and a graph run is kept on the same rule (graph_current), so an interrupted
 invocation continues where it stopped and a change of code reruns what it changes.
+
+The room tables show the paper's five strategies and IR_3D side by side (one `uda-ros adapt` a room and
+training seed), and the same fine-tuned strategies again with confidence weighting (`--pseudo-weight
+confidence`) in runs and tables of their own (`same_5cm_confidence`, `cross_5cm_confidence`), so that no
+table mixes the two configurations. The weighted runs are made for the first training seed only: for
+every seed the room runs would cost 2.45 times the paper's five strategies alone, for the first 1.64
+times (RoomTables.relative_cost, in fine-tunings; `--dry-run` prints it).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from uda_ros.constants import STRATEGIES
+from uda_ros.constants import OPTIONAL_STRATEGIES, STRATEGIES
 from uda_ros.sim.seeds import BUILDING_EVAL_SEEDS, TARGET_EVAL_SEEDS, TRAINING_SEEDS
 
 #: The tables, in the order they are made.
 TABLES = ("same", "cross", "pseudo_labels", "building")
 #: Beside a graph run: the command that made it (a graph run is current only for the same command).
 GRAPH_COMMAND = "tables_command.json"
+#: What a room run costs besides its fine-tunings (map, pseudo-labels, evaluation), in fine-tunings: about
+#: 10 % of the training time of a run of four fine-tunings (timing_s of the reports under docs/results/tables).
+RUN_OVERHEAD = 0.4
 
 
 @dataclass(frozen=True)
 class RoomTables:
     """Same- and cross-sequence tables on the evaluation rooms (the paper's protocols), and the pseudo-label
-    table (from the same-sequence runs of the first training seed: no training seed changes a pseudo-label)."""
+    table (from the same-sequence runs of the first training seed: no training seed changes a pseudo-label).
+    Each protocol has a second table, `weighting` (`uda-ros adapt --pseudo-weight`), of runs of its own."""
 
     rooms: tuple[int, ...] = TARGET_EVAL_SEEDS
     train_seeds: tuple[int, ...] = TRAINING_SEEDS
     voxel_size: float = 0.05
-    strategies: tuple[str, ...] = STRATEGIES
+    #: The paper's five and IR_3D (opt-in in `uda-ros adapt`), side by side.
+    strategies: tuple[str, ...] = STRATEGIES + OPTIONAL_STRATEGIES
     #: same: one walk, adapt on the first 80 %, test on the rest; cross: adapt on walk 0, test on walk 1.
     same_frames: int = 300
     cross_frames: int = 150
+    #: The weighted variant: its `--pseudo-weight`, and the training seeds it runs with (the first only: for
+    #: every seed the room runs would cost 2.45 times the paper's five alone, relative_cost).
+    weighting: str = "confidence"
+    weighted_seeds: tuple[int, ...] = TRAINING_SEEDS[:1]
+
+    @property
+    def weighted_strategies(self) -> tuple[str, ...]:
+        """The strategies the weighted runs fine-tune: every one but PT, which does not train."""
+        return tuple(s for s in self.strategies if s != "pt")
+
+    def cost(self) -> float:
+        """The room runs of one protocol in fine-tunings: per run one a strategy but PT (IR_GI's half epochs
+        over both label sets count as one) and RUN_OVERHEAD."""
+        per_run = len(self.weighted_strategies) + RUN_OVERHEAD
+        return len(self.rooms) * per_run * (len(self.train_seeds) + len(self.weighted_seeds))
+
+    def relative_cost(self) -> float:
+        """cost against the paper's five strategies alone, unweighted (the room tables before IR_3D and
+        weighting)."""
+        return self.cost() / replace(self, strategies=STRATEGIES, weighted_seeds=()).cost()
 
 
 @dataclass(frozen=True)
@@ -91,10 +123,32 @@ class Plan:
             steps += self._building_steps(paths)
         return steps
 
+    def summary(self, tables: Sequence[str] = TABLES) -> list[str]:
+        """What the room tables hold and what their runs cost, for `--dry-run` (empty without a room table)."""
+        r = self.rooms
+        if not {"same", "cross", "pseudo_labels"} & set(tables):
+            return []
+        seeds = ", ".join(map(str, r.train_seeds))
+        lines = [f"rooms {','.join(map(str, r.rooms))}: {','.join(r.strategies)} with training seeds {seeds}"]
+        if r.weighted_seeds and {"same", "cross"} & set(tables):
+            every = replace(r, weighted_seeds=r.train_seeds).relative_cost()
+            lines += [f"--pseudo-weight {r.weighting}: {','.join(r.weighted_strategies)} with training seed"
+                      f"{'s' * (len(r.weighted_seeds) != 1)} {', '.join(map(str, r.weighted_seeds))}, tables of "
+                      f"their own (<protocol>_{round(r.voxel_size * 100)}cm_{r.weighting})",
+                      f"cost: {r.cost():g} fine-tunings a protocol, {r.relative_cost():.2f} x the paper's five "
+                      f"strategies alone ({every:.2f} x with every training seed weighted)"]
+        return lines
+
     def _room_steps(self, protocol: str, paths: Paths, *, pseudo: bool, table: bool) -> list[Step]:
         r = self.rooms
         name = f"{protocol}_{round(r.voxel_size * 100)}cm"
-        steps, runs = [], {sd: [] for sd in r.train_seeds}
+        # (table, training seeds, strategies, extra adapt options): the weighted runs only for their table.
+        variants = [(name, r.train_seeds, r.strategies, ())]
+        if table and r.weighted_seeds:
+            variants.append((f"{name}_{r.weighting}", r.weighted_seeds, r.weighted_strategies,
+                             ("--pseudo-weight", r.weighting)))
+        steps: list[Step] = []
+        runs: dict[str, dict[int, list[Path]]] = {v[0]: {sd: [] for sd in v[1]} for v in variants}
         for room in r.rooms:
             if protocol == "same":
                 bag = paths.bags / f"target_seed{room}"
@@ -108,19 +162,24 @@ class Plan:
                                                           "--frames", str(r.cross_frames), "--sequences", "2",
                                                           "--out", str(bags), "--keep-current"), "sim"))
                 adapt_in = (str(bags / "seq0"), "--test-bag", str(bags / "seq1"))
-            for sd in r.train_seeds:
-                run = paths.runs / name / f"train_seed{sd}" / f"target_seed{room}"
-                runs[sd].append(run)
-                steps.append(Step(f"{name}, room {room}, training seed {sd}",
-                                  ("uda-ros", "adapt", *adapt_in, "--voxel-size", f"{r.voxel_size:g}",
-                                   "--seed", str(sd), "--strategies", ",".join(r.strategies), "--out", str(run),
-                                   "--keep-current"),
-                                  "adapt", run))
-        every = [str(run) for sd in r.train_seeds for run in runs[sd]]
+            for variant, seeds, strategies, extra in variants:
+                for sd in seeds:
+                    run = paths.runs / variant / f"train_seed{sd}" / f"target_seed{room}"
+                    runs[variant][sd].append(run)
+                    steps.append(Step(f"{variant}, room {room}, training seed {sd}",
+                                      ("uda-ros", "adapt", *adapt_in, "--voxel-size", f"{r.voxel_size:g}",
+                                       "--seed", str(sd), "--strategies", ",".join(strategies), *extra,
+                                       "--out", str(run), "--keep-current"),
+                                      "adapt", run))
         if table:
-            steps.append(Step(f"table {name}", ("uda-ros", "table", *every, "--out", str(paths.out / name)), "table"))
+            for variant, seeds, _, extra in variants:
+                every = [str(run) for sd in seeds for run in runs[variant][sd]]
+                # A weighted run's pseudo-labels are the unweighted run's: its table shows the adapted models.
+                sections = ("--sections", "adapted") if extra else ()
+                steps.append(Step(f"table {variant}", ("uda-ros", "table", *every, *sections,
+                                                       "--out", str(paths.out / variant)), "table"))
         if pseudo:
-            first = [str(run) for run in runs[r.train_seeds[0]]]
+            first = [str(run) for run in runs[name][r.train_seeds[0]]]
             steps.append(Step(f"table pseudo_labels_{name.split('_')[1]}",
                               ("uda-ros", "table", *first, "--sections", "pseudo_labels",
                                "--out", str(paths.out / f"pseudo_labels_{name.split('_')[1]}")), "table"))

@@ -1,7 +1,7 @@
 """Aggregate run reports into the layout of the paper's Tables I-III.
 
-One row per scene, columns PT, MC (with its change vs PT), IR_G, IR_I, IR_GI (each with its
-change vs MC), best of each row in bold, and an average row. Changes are relative, in percent of
+One row per scene, columns PT, MC (with its change vs PT), IR_G, IR_I, IR_GI and, where run, IR_3D
+(each with its change vs MC), best of each row in bold, and an average row. Changes are relative, in percent of
 the reference, as the paper reports them (+3.8% means IR is 1.038 x MC).
 
 Runs of one scene (same run-directory name) with different training seeds are averaged into that
@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uda_ros.constants import OPTIONAL_STRATEGIES, STRATEGIES
 from uda_ros.errors import InputError
 from uda_ros.eval import provenance
 from uda_ros.eval.figure_rows import load_figure_rows
@@ -27,7 +28,9 @@ from uda_ros.eval.report import write_text
 from uda_ros.io import outputs
 from uda_ros.io.outputs import TABLE_FILES as outputs_table_files
 
-SECTIONS = {"pseudo_labels": ("pt", "mc", "ir_g", "ir_i"), "adapted": ("pt", "mc", "ir_g", "ir_i", "ir_gi")}
+#: The strategies of each section in column order (ir_gi trains on two label sets, so it has none of its own);
+#: a table shows those its runs hold.
+SECTIONS = {"pseudo_labels": ("pt", "mc", "ir_g", "ir_i", "ir_3d"), "adapted": STRATEGIES + OPTIONAL_STRATEGIES}
 TITLES = {"pseudo_labels": "Pseudo-label quality (mIoU %, adapt frames)",
           "adapted": "Adapted model (mIoU %, test frames)"}
 
@@ -92,6 +95,15 @@ def load_runs(run_dirs: list[Path]) -> list[RunRow]:
         seed = report.get("config", {}).get("seed")
         rows.append(RunRow(path.parent.name, report, path.parent, (seed,)))
     return rows
+
+
+def table_runs(table_dir: Path) -> list[RunRow]:
+    """The runs of a table directory: every report.json under it, in path order, loaded by load_runs (a
+    committed table keeps each room's run directory, or its report, beside its table.md)."""
+    paths = sorted(Path(table_dir).glob("**/report.json"))
+    if not paths:
+        raise InputError(f"{table_dir}: no report.json under it")
+    return load_runs(paths)
 
 
 def by_scene(rows: list[RunRow]) -> dict[str, list[RunRow]]:
@@ -355,7 +367,7 @@ def oracle_units(rows: list[RunRow], strategies: list[str]) -> np.ndarray | None
     return values
 
 
-PURITY_SETS = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed"}
+PURITY_SETS = {"pt": "Y*", "mc": "Y^MC", "ir_g": "Y^IR grid", "ir_i": "Y^IR informed", "ir_3d": "Y^IR3D"}
 
 
 def purity_table(rows: list[RunRow]) -> str:
@@ -375,9 +387,13 @@ def purity_table(rows: list[RunRow]) -> str:
     return "\n".join(lines) + "\n"
 
 
-#: Scene grids in the manner of the paper's Figure 1 (pseudo-labels) and Figure 4 (adapted models).
-SCENE_GRIDS = {"pseudo_labels": "Pseudo-labels per scene: rgb | Y* | Y^MC | Y^IR | GT",
-               "adapted": "Adapted models per scene (test frame): rgb | PT | MC | IR_G | IR_I | IR_GI | GT"}
+#: Scene grids in the manner of the paper's Figure 1 (pseudo-labels) and Figure 4 (adapted models); the title
+#: goes on with the panels the runs share (grid_title).
+SCENE_GRIDS = {"pseudo_labels": "Pseudo-labels per scene", "adapted": "Adapted models per scene (test frame)"}
+
+
+def grid_title(group: str, picked: list[tuple[str, dict[str, np.ndarray]]]) -> str:
+    return f"{SCENE_GRIDS[group]}: " + " | ".join(picked[0][1])
 
 
 def _scene_rows(rows: list[RunRow], group: str) -> list[tuple[str, dict[str, np.ndarray]]]:
@@ -395,7 +411,8 @@ def scene_grid(rows: list[RunRow], group: str, path: Path) -> Path | None:
     picked = _scene_rows(rows, group)
     if not picked:
         return None
-    return label_grid([row for _, row in picked], path, title=SCENE_GRIDS[group], row_titles=[n for n, _ in picked])
+    return label_grid([row for _, row in picked], path, title=grid_title(group, picked),
+                      row_titles=[n for n, _ in picked])
 
 
 #: Every file `write_table` may write into its directory (outputs.TABLE_FILES: "table.md", "<section>.png",
@@ -456,7 +473,8 @@ def write_table(runs: list[RunRow], out: Path | None, *, force: bool = False, al
     for path, groups, title, errors in bars:
         strategy_bars(groups, path, title=title, errors=errors)
     for path, group, picked in grids:
-        label_grid([row for _, row in picked], path, title=SCENE_GRIDS[group], row_titles=[n for n, _ in picked])
+        label_grid([row for _, row in picked], path, title=grid_title(group, picked),
+                   row_titles=[n for n, _ in picked])
     for name in TABLE_FILES:
         if name != "table.md" and name not in pictures:
             (out / name).unlink(missing_ok=True)

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every published result, from bags to tables, at today's defaults: `uda-ros tables` (uda_ros/eval/published.py
-# says which rooms, buildings and training seeds; uda_ros/sim/seeds.py declares them).
+# says which rooms, buildings, training seeds and strategies, IR_3D and the confidence-weighted tables
+# included; uda_ros/sim/seeds.py declares the seeds).
 #
 #   scripts/paper_tables.sh [--all | --tables same,cross,pseudo_labels,building] [--dry-run] [--lock FILE]
 #                           [--out docs/results/evaluation]

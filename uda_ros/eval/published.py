@@ -2,7 +2,8 @@
 
 Every table is made by `uda-ros` commands (and the node graph, scripts/run_graph.sh) at the shipped
 defaults; the settings below are the experiments' own (which rooms, which training seeds, how long a
-walk), never a method setting. A step that is up to date is kept: `uda-ros sim --keep-current` keeps a
+walk), never a method setting but the two the room tables compare (IR_3D, opt-in, and confidence
+weighting, off by default). A step that is up to date is kept: `uda-ros sim --keep-current` keeps a
 bag, `uda-ros adapt --keep-current` a run whose provenance records this code, configuration and inputs
 (eval/provenance.py), and a graph run is kept on the same rule (graph_current), so an interrupted
 invocation continues where it stopped and a change of code reruns what it changes.
@@ -12,7 +13,8 @@ training seed), and the same fine-tuned strategies again with confidence weighti
 confidence`) in runs and tables of their own (`same_5cm_confidence`, `cross_5cm_confidence`), so that no
 table mixes the two configurations. The weighted runs are made for the first training seed only: for
 every seed the room runs would cost 2.45 times the paper's five strategies alone, for the first 1.64
-times (RoomTables.relative_cost, in fine-tunings; `--dry-run` prints it).
+times (RoomTables.relative_cost, in fine-tunings, the 3D instance layer's lifting aside; `--dry-run`
+prints it).
 """
 
 from __future__ import annotations

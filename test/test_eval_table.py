@@ -191,10 +191,12 @@ def test_ir_3d_columns_and_a_table_of_confidence_weighted_runs(tmp_path):
     a = _run(tmp_path, "a", {"pt": 40.0, "mc": 50.0, "ir_3d": 55.0}, {"pt": 40.0, "mc": 45.0, "ir_3d": 49.5})
     report = json.loads((a / "report.json").read_text())
     report["instance_purity"] = {s: {"purity": 80.0, "wrong": 10.0} for s in ("mc", "ir_3d")}
+    report["pseudo_labels_oracle"] = {"ir_g": 60.0}  # made without the instance layer: no Y^IR3D of its own
     (a / "report.json").write_text(json.dumps(report))
     text = write_table(load_runs([a]), None)
     assert "| scene | PT | MC | Δ vs PT | IR_3D | Δ vs MC |" in text
     assert "| a | 40.0 | 50.0 | +25.0% | 55.0 | +10.0% |" in text  # Y^IR3D in the pseudo-label table
+    assert "| *oracle instance masks (upper bound: uses ground truth)* | 40.0 | 50.0 | +25.0% | – | – |" in text
     assert "| a | 40.0 | 45.0 | +12.5% | 49.5 | +10.0% |" in text and "Y^IR3D purity | Y^IR3D wrong" in text
     weighted = [_provenanced_run(tmp_path, n, 0, {"mc": 41.0, "ir_gi": 43.0, "ir_3d": 42.0},
                                  strategies=("mc", "ir_gi", "ir_3d"), pseudo_weight="confidence") for n in "ab"]

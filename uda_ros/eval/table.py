@@ -355,14 +355,15 @@ def markdown_table(runs: list[RunRow], section: str) -> str:
 
 
 def oracle_units(rows: list[RunRow], strategies: list[str]) -> np.ndarray | None:
-    """Per scene, the pseudo-labels that ground-truth instance masks give (report pseudo_labels_oracle); the
-    other strategies' cells are what the network's own labels give (PT, MC: no masks involved)."""
+    """Per scene, the pseudo-labels that ground-truth instance masks give (report pseudo_labels_oracle); PT's
+    and MC's cells are what the network's own labels give (no masks involved), a masked set the oracle did
+    not make (Y^IR3D) has none."""
     oracle = [r.report["pseudo_labels_oracle"] for r in rows if r.report.get("pseudo_labels_oracle")]
     if len(oracle) != len(rows) or not rows:
         return None
     _, values = section_matrix(rows, "pseudo_labels", strategies)
     for i, s in enumerate(strategies):
-        if s in oracle[0]:
+        if s in oracle[0] or s not in ("pt", "mc"):
             values[:, i] = [o.get(s, np.nan) for o in oracle]
     return values
 

@@ -1,8 +1,8 @@
 """Aggregate run reports into the layout of the paper's Tables I-III.
 
 One row per scene, columns PT, MC (with its change vs PT), IR_G, IR_I, IR_GI and, where run, IR_3D
-(each with its change vs MC), best of each row in bold, and an average row. Changes are relative, in percent of
-the reference, as the paper reports them (+3.8% means IR is 1.038 x MC).
+(each with its change vs MC), best of each row in bold, and an average row. Changes are relative, in
+percent of the reference, as the paper reports them (+3.8% means IR is 1.038 x MC).
 
 Runs of one scene (same run-directory name) with different training seeds are averaged into that
 scene's row: fine-tuning noise moves a 3-scene average by a few tenths of a point, as much as the

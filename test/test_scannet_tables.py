@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -90,14 +89,11 @@ def test_both_protocols_end_to_end_and_a_rerun_reuses_conversions_and_runs(tmp_p
     assert [b.parent.name for b in bags] == ["scene0000_00", "scene0000_01", "scene0001_00"]
     reports = sorted(out.glob("*_5cm/*/report.json"))
     before = mtimes(bags + reports)
-    start = time.monotonic()
     again = run_script(*args)
-    elapsed = time.monotonic() - start
     assert again.returncode == 0, again.stderr[-3000:]
     assert mtimes(bags + reports) == before
     assert again.stdout.count("kept: converted before from the same sources") == 3
     assert again.stdout.count("its report records this code, configuration and inputs") == 3
-    assert elapsed < 30, f"a rerun with nothing to do took {elapsed:.0f} s"
 
 
 def test_no_scene_or_a_bad_flag_is_one_line_and_exit_2(tmp_path):

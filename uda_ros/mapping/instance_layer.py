@@ -20,8 +20,6 @@ instance (render). Pixels without an instance keep the base labels (Y^MC), as re
 
 from __future__ import annotations
 
-import json
-import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -30,7 +28,7 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError, check_all
 from uda_ros.frames import CameraIntrinsics
-from uda_ros.io.atomic import atomic_path
+from uda_ros.io.npz_file import read_npz, write_npz
 from uda_ros.mapping.config import MapConfig
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose
 
@@ -372,31 +370,24 @@ class InstanceLayer:
         """Write the config, the used blocks, owners, counters and the union-find table to one .npz file, atomically."""
         used = self.num_blocks * self._vpb
         meta = {"kind": _FILE_KIND, "format": _FILE_FORMAT, "config": self.cfg.to_dict(), "keyframes": self.keyframes}
-        arrays = {"meta": np.frombuffer(json.dumps(meta).encode(), np.uint8), "coords": self._coords[: self.num_blocks],
-                  "owner": self._owner[:used], "count": self._count[:used], "parent": self._parent}
-        path = Path(path)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        return path
+        return write_npz(path, meta, {"coords": self._coords[: self.num_blocks], "owner": self._owner[:used],
+                                      "count": self._count[:used], "parent": self._parent})
 
     @classmethod
     def load(cls, path: str | Path) -> InstanceLayer:
         """Read a file written by save(). Raises InputError (one line) for a missing, truncated or foreign file."""
-        path = Path(path)
+        def check(meta: dict) -> None:
+            if (meta.get("kind"), meta.get("format")) != (_FILE_KIND, _FILE_FORMAT):
+                raise ValueError(f"kind {meta.get('kind')!r} format {meta.get('format')!r}, expected "
+                                 f"{_FILE_KIND!r} format {_FILE_FORMAT}")
+
+        invalid = "not a valid"
+        meta, arrays = read_npz(path, ("coords", "owner", "count", "parent"), "instance layer file", check, invalid)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(bytes(data["meta"]).decode())
-                if (meta.get("kind"), meta.get("format")) != (_FILE_KIND, _FILE_FORMAT):
-                    raise ValueError(f"kind {meta.get('kind')!r} format {meta.get('format')!r}, expected "
-                                     f"{_FILE_KIND!r} format {_FILE_FORMAT}")
-                arrays = {name: data[name] for name in ("coords", "owner", "count", "parent")}
             layer = cls(InstanceConfig(**meta["config"]))
             layer._restore(**arrays, keyframes=int(meta.get("keyframes", 0)))
-        except FileNotFoundError:
-            raise InputError(f"{path}: instance layer file not found") from None
-        except (OSError, EOFError, ValueError, TypeError, KeyError, AttributeError, InstanceMemoryError,
-                zipfile.BadZipFile) as e:
-            raise InputError(f"{path}: not a valid instance layer file ({type(e).__name__}: {e})") from None
+        except (ValueError, TypeError, KeyError, AttributeError, InstanceMemoryError) as e:
+            raise InputError(f"{path}: {invalid} instance layer file ({type(e).__name__}: {e})") from None
         return layer
 
     def _restore(self, coords: np.ndarray, owner: np.ndarray, count: np.ndarray, parent: np.ndarray,

@@ -36,9 +36,7 @@ EVIDENCE_CAP, the whole evidence row of that voxel is halved (argmax unchanged).
 
 from __future__ import annotations
 
-import json
 import math
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +45,7 @@ import open3d.core as o3c
 
 from uda_ros.errors import InputError
 from uda_ros.frames import CameraIntrinsics, Frame
-from uda_ros.io.atomic import atomic_path
+from uda_ros.io.npz_file import read_npz, write_npz
 from uda_ros.mapping.config import MAX_RAY_WEIGHT, MapConfig
 
 #: Evidence value at which a voxel's row is halved: float16 stays exact for +1 steps below 2048.
@@ -445,34 +443,20 @@ class SemanticTSDF:
         """Write the allocated blocks and the config to one .npz file, atomically."""
         hm = self._vbg.hashmap()
         buf = hm.active_buf_indices().numpy().astype(np.int64)
-        arrays = {
-            "meta": np.frombuffer(
-                json.dumps({"format": SNAPSHOT_FORMAT, "config": self.cfg.to_dict(), "frames_integrated": self.frames_integrated}).encode(),
-                dtype=np.uint8,
-            ),
-            "keys": hm.key_tensor().numpy()[buf],
-        }
-        for name in ATTRIBUTES:
-            arrays[name] = self._vbg.attribute(name).numpy()[buf]
-        path = Path(path)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        return path
+        arrays = {"keys": hm.key_tensor().numpy()[buf],
+                  **{name: self._vbg.attribute(name).numpy()[buf] for name in ATTRIBUTES}}
+        meta = {"format": SNAPSHOT_FORMAT, "config": self.cfg.to_dict(), "frames_integrated": self.frames_integrated}
+        return write_npz(path, meta, arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> SemanticTSDF:
         """Read a snapshot written by save(). Raises InputError (one line) for a missing, truncated or foreign file."""
+        def check(meta: dict) -> None:
+            if meta.get("format") != SNAPSHOT_FORMAT:
+                raise ValueError(f"unsupported snapshot format {meta.get('format')!r}")
+
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(bytes(data["meta"]).decode())
-                if meta.get("format") != SNAPSHOT_FORMAT:
-                    raise ValueError(f"unsupported snapshot format {meta.get('format')!r}")
-                arrays = {name: data[name] for name in ("keys", *ATTRIBUTES)}
-        except FileNotFoundError:
-            raise InputError(f"{path}: semantic map snapshot not found") from None
-        except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as e:
-            raise InputError(f"{path}: not a complete semantic map snapshot ({type(e).__name__}: {e})") from None
+        meta, arrays = read_npz(path, ("keys", *ATTRIBUTES), "semantic map snapshot", check)
         try:
             tsdf = cls(MapConfig(**meta["config"]))
         except (TypeError, ValueError) as e:

@@ -8,9 +8,20 @@ import pytest
 from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME
 from uda_ros.graph.rounds import Round, SequenceInfo
-from uda_ros.graph.trainer_collect import Collected, SourceDomain, TrainerFrames
+from uda_ros.graph.sync import TimeJump
+from uda_ros.graph.trainer_collect import (Collected, Collecting, SourceDomain, TrainerFrames, jump_line,
+                                           sequence_line)
+from uda_ros.graph.trainer_round import RoundRecord
 
 RGB, PT, GT = "/rgb", "/pt", "/gt"
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
 
 
 def frames(tmp_path) -> TrainerFrames:
@@ -81,3 +92,51 @@ def test_no_source_domain_bags_no_source_domain_frames():
     pair = (np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2), np.uint8))
     assert SourceDomain([pair], []).describe(1, 0) == [
         "every round is also scored on 1 source-domain frames of 1 bags (source_test_bags)"]
+
+
+def test_labels_are_taken_for_the_round_being_collected_only():
+    clock, stored = Clock(), []
+    collecting = Collecting(clock)
+    collecting.add_label(10, stored.append)  # no round yet
+    rnd, announced = Round(0, (10, 20), final=False), []
+    assert collecting.start(rnd, announced.append) and announced == [rnd] and collecting.current() is rnd
+    assert not collecting.start(Round(0, (10, 20, 30), final=False), announced.append) and announced == [rnd]  # heard again
+    collecting.add_label(30, stored.append)  # not a keyframe of the round
+    collecting.add_label(20, stored.append)
+    assert stored == [rnd]
+    collecting.finish(Round(0, (10, 20), final=False))  # another round object: not the one being collected
+    assert collecting.current() is rnd
+    collecting.finish(rnd)
+    assert collecting.current() is None
+
+
+def test_a_round_is_due_once_its_keyframes_are_complete_or_its_labels_stop(tmp_path):
+    clock, inputs = Clock(), frames(tmp_path)
+    record, collecting = RoundRecord(tmp_path), Collecting(clock)
+    assert collecting.due(inputs.frames, record, ["mc"], 5.0, 60.0) is None  # no round
+    rnd = Round(0, (10, 20), final=False)
+    collecting.start(rnd)
+    inputs.frames.put_many(10, {"rgb": np.zeros((2, 2, 3), np.uint8), "pt": np.zeros((2, 2), np.uint8)})
+    record.labels(0).put(10, "mc", np.zeros((2, 2), np.uint8))
+    assert collecting.due(inputs.frames, record, ["mc"], 5.0, 60.0) is None  # 20 may still come
+    clock.now += 10.0  # 20's colour never came within frame_grace_s
+    assert collecting.due(inputs.frames, record, ["mc"], 5.0, 60.0) == (
+        rnd, 1, "training on 1 of 2 keyframes (1 without stored colour/Y*, 0 without labels after 10 s)")
+    assert collecting.due(inputs.frames, record, ["mc", "ir_g"], 5.0, 60.0) is None  # no ir_g label yet
+    clock.now += 60.0
+    assert collecting.due(inputs.frames, record, ["mc", "ir_g"], 5.0, 60.0)[:2] == (rnd, 0)  # labels stopped
+
+
+def test_the_log_line_says_what_is_stored_and_which_round_is_in_progress(tmp_path):
+    inputs = frames(tmp_path)
+    assert inputs.describe(None) == "keyframes stored 0, test frames stored 0; no round"
+    assert inputs.describe(Round(3, (10, 20), final=False)) == ("keyframes stored 0, test frames stored 0; round 3 of 2 keyframes "
+                                                   "in progress")
+
+
+def test_the_log_lines_of_a_sequence_and_a_time_jump():
+    sequence = SequenceInfo(source="/bags/b", frames=4, adapt_frames=2, test_start_ns=300, has_semantic_gt=True)
+    assert sequence_line(sequence) == "sequence /bags/b: test frames from 300 ns, ground truth yes"
+    assert jump_line(TimeJump(previous_ns=3_000_000_000, stamp_ns=1_000_000_000), False, "reset_map") == (
+        "time jump: a frame at 1000000000 ns after frames up to 3000000000 ns (2.0 s back): keyframe sync restarted "
+        "(on_time_jump reset_map)")

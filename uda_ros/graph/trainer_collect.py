@@ -1,9 +1,12 @@
-"""What the trainer node collects, ROS-free: its frames by stamp (TrainerFrames), when a round it collects is
-ready to train (Collected) and the source-domain frames read from disk beside them (SourceDomain)."""
+"""What the trainer node collects, ROS-free: its frames by stamp (TrainerFrames), the round being collected and its
+labels' arrival (Collecting), when that round is ready to train (Collected) and the source-domain frames read from
+disk beside them (SourceDomain)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import threading
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,7 +17,8 @@ from uda_ros.errors import InputError
 from uda_ros.graph import TOPIC_KEYFRAME, TOPIC_SEQUENCE
 from uda_ros.graph.frame_store import FrameStore
 from uda_ros.graph.rounds import Round, SequenceInfo
-from uda_ros.graph.sync import ExactStampSync, Match
+from uda_ros.graph.sync import ExactStampSync, Match, TimeJump
+from uda_ros.graph.trainer_round import RoundRecord, complete_keyframes
 
 
 class TrainerFrames:
@@ -75,6 +79,81 @@ class TrainerFrames:
     def stall_counts(self) -> tuple[int, int, str]:
         k, t = self.keyframe_sync.stats, self.test_sync.stats
         return self.arrived, k.matched + t.matched, f"keyframes: {k.describe()}; test frames: {t.describe()}"
+
+    def describe(self, rnd: Round | None) -> str:
+        """The periodic log line: frames stored so far, and the round in progress."""
+        text = "no round" if rnd is None else f"round {rnd.index} of {len(rnd.keyframes)} keyframes in progress"
+        return (f"keyframes stored {self.keyframe_sync.stats.matched}, test frames stored "
+                f"{self.test_sync.stats.matched}; {text}")
+
+
+def sequence_line(sequence: SequenceInfo) -> str:
+    """The log line of a new sequence description: where its test frames start, and whether it has ground truth."""
+    return (f"sequence {sequence.source}: test frames from {sequence.test_start_ns} ns, "
+            f"ground truth {'yes' if sequence.has_semantic_gt else 'no'}")
+
+
+def jump_line(jump: TimeJump, test: bool, on_time_jump: str) -> str:
+    """The log line of a time jump that restarted the keyframe (or test frame) sync."""
+    return f"{jump.describe()}: {'test' if test else 'keyframe'} sync restarted (on_time_jump {on_time_jump})"
+
+
+class Collecting:
+    """The round being collected, then trained (None: none), when it started and when its last label came; shared
+    by the trainer's callbacks and its round loop, under one lock."""
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self.round: Round | None = None
+        self._last_label = self._started = 0.0
+        self._clock = clock
+        self._lock = threading.Lock()
+
+    def current(self) -> Round | None:
+        with self._lock:
+            return self.round
+
+    def start(self, rnd: Round, on_new: Callable[[Round], None] = lambda rnd: None) -> bool:
+        """Collects `rnd` from now on; False (nothing done) when it is the round being collected already.
+        on_new(rnd) runs first, under the lock, so no label of the round is stored before it (the trainer writes the
+        round's announcement to disk there)."""
+        with self._lock:
+            if self.round is not None and self.round.index == rnd.index:
+                return False
+            on_new(rnd)
+            self.round, self._last_label = rnd, self._clock()
+            self._started = self._last_label
+        return True
+
+    def add_label(self, stamp: int, store: Callable[[Round], None]) -> None:
+        """store(round) with a label at `stamp`, when it is one of the round's keyframes (else it is dropped: e.g. a
+        late label of a finished round)."""
+        with self._lock:
+            rnd = self.round
+            if rnd is None or stamp not in rnd.keyframes:
+                return
+            store(rnd)
+            self._last_label = self._clock()
+
+    def due(self, frames: FrameStore, record: RoundRecord, sets: Sequence[str], frame_grace_s: float,
+            label_timeout_s: float) -> tuple[Round, int, str | None] | None:
+        """The round to train now, how many of its keyframes are complete and why not all are (None: all are);
+        None while there is no round or it is still being collected (Collected.ready)."""
+        with self._lock:
+            rnd, now = self.round, self._clock()
+            idle, age = now - self._last_label, now - self._started
+        if rnd is None:
+            return None
+        complete = len(complete_keyframes(rnd, frames, record.labels(rnd.index), sets))
+        collected = Collected.of(rnd, frames, complete, age, frame_grace_s)
+        if not collected.ready(idle, label_timeout_s):
+            return None
+        return rnd, complete, collected.shortfall(idle)
+
+    def finish(self, rnd: Round) -> None:
+        """`rnd` is over (trained or failed): none is collected until the next is announced."""
+        with self._lock:
+            if self.round is rnd:
+                self.round = None
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ import numpy as np
 from uda_ros.constants import NUM_CLASSES
 from uda_ros.errors import InputError
 from uda_ros.graph.frame_store import FrameStore
+from uda_ros.graph.progress import node_settings, stage_seconds
 from uda_ros.graph.rounds import INSTANCE_HIT, MC_CONFIDENCE, MC_HIT, Round, SequenceInfo
 from uda_ros.io.atomic import write_json
 from uda_ros.mapping.config import MapConfig
@@ -322,6 +323,13 @@ class RoundReport:
     config: Mapping[str, Any]
     stage_timing: Mapping[str, float] = field(default_factory=dict)
     lost: int = 0
+
+    @classmethod
+    def of_graph(cls, report_dir: Path, config: Mapping[str, Any], nodes: dict[str, dict[str, Any]]) -> RoundReport:
+        """The report of a round of the graph whose other nodes' latest status is `nodes`: their settings go into
+        its config after `config`, their busy seconds into its stage timing, the player's lost frames into it."""
+        return cls(report_dir, {**config, **node_settings(nodes)}, stage_timing=stage_seconds(nodes),
+                   lost=int(nodes.get("bag_player_node", {}).get("lost", 0)))
 
 
 @dataclass(frozen=True)

@@ -1,21 +1,28 @@
-"""The bag player's playback, ROS-free: what it plays (Playback), when each frame is due (RateClock) and which
-acknowledgements have come back (Acks)."""
+"""The bag player's playback, ROS-free: what it plays (Playback) as which messages (frame_topics, frame_messages),
+when each frame is due (RateClock), which acknowledgements have come back (Acks), whether a round is to be waited
+for (RoundPause), where a restarted player resumes (PlayerProgress), and waiting for the graph to come up (poll)."""
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, TypeVar
 
 from uda_ros.errors import InputError
 from uda_ros.frames import Frame
 from uda_ros.graph.rounds import SequenceInfo
+from uda_ros.io import image_codec as codec
+from uda_ros.io.atomic import write_json
 from uda_ros.io.bag_reader import BagReader
 from uda_ros.io.sim_rooms import played_rooms
 from uda_ros.io.split import adapt_count, restamped, shift_to_follow
 from uda_ros.io.topics import BagTopics
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -121,3 +128,95 @@ class Acks:
             for seen in self._seen.values():
                 seen.difference_update([s for s in seen if s <= stamp])
         return missing
+
+
+def frame_topics(topics: BagTopics, color_format: str) -> dict[str, tuple[str, str]]:
+    """{part: (topic, message type)} of the messages a frame is played as; colour goes compressed in jpeg or png."""
+    color = ((topics.color_compressed, codec.COMPRESSED_IMAGE) if color_format in ("jpeg", "png")
+             else (topics.color, codec.IMAGE))
+    return {"color": color, "depth": (topics.depth, codec.IMAGE), "info": (topics.camera_info, codec.CAMERA_INFO),
+            "pose": (topics.pose, codec.POSE_STAMPED), "gt": (topics.semantic_gt, codec.IMAGE),
+            "instance": (topics.instance_gt, codec.IMAGE)}
+
+
+def frame_messages(frame: Frame, color_format: str, depth_encoding: str) -> Iterator[tuple[str, codec.Msg]]:
+    """(part, message) of a frame in the order they are published, colour last; pose and ground truth only where the
+    frame has them. Each is encoded as it is asked for: one is published before the next is encoded."""
+    s = frame.stamp_ns
+    yield "info", codec.encode_camera_info(frame.intrinsics, s)
+    yield "depth", codec.encode_depth(frame.depth, s, depth_encoding)
+    if frame.pose is not None:
+        yield "pose", codec.encode_pose(frame.pose, s)
+    if frame.semantic_gt is not None:
+        yield "gt", codec.encode_mono8(frame.semantic_gt, s)
+    if frame.instance_gt is not None:
+        yield "instance", codec.encode_instance(frame.instance_gt, s)
+    yield "color", codec.encode_color(frame.rgb, s, color_format)
+
+
+def playing_line(bag: str, sequence: SequenceInfo, resume_after: int) -> str:
+    """The log line of a player starting: the bag, its split, and where it resumes (resume_after < 0: at the start)."""
+    return (f"{bag}: {sequence.frames} frames, {sequence.adapt_frames} adapt, test from {sequence.test_start_ns} ns"
+            + (f"; resuming after {resume_after} ns" if resume_after >= 0 else ""))
+
+
+def pass_line(n: int, passes: int, on_time_jump: str) -> str:
+    """The log line of pass n (0: the first) of `passes` starting, which goes back in time."""
+    return (f"pass {n + 1} of {passes}: playing the bag again from its start, back in time; the nodes take it as a "
+            f"time jump (on_time_jump {on_time_jump})")
+
+
+def poll(step: Callable[[T], T], done: Callable[[T], bool], start: T, timeout_s: float, stopping: threading.Event,
+         period_s: float) -> T:
+    """value = step(value) from `start`, every period_s, until done(value), timeout_s has passed or stopping is set;
+    returns the last value (start where step never ran)."""
+    deadline = time.monotonic() + timeout_s
+    value = start
+    while not done(value) and time.monotonic() < deadline and not stopping.is_set():
+        value = step(value)
+        if not done(value):
+            time.sleep(period_s)
+    return value
+
+
+class RoundPause:
+    """With pause_for_rounds: the newest round announced and the newest over (done or failed); the player waits
+    while an announced round is not over."""
+
+    def __init__(self) -> None:
+        self.announced = self.over = -1
+        self._changed = threading.Event()
+
+    def announce(self, index: int) -> None:
+        self.announced = max(self.announced, index)
+
+    def status(self, status: dict[str, Any]) -> None:
+        """The trainer's round status (rounds.parse_round_status)."""
+        if status["state"] in ("done", "failed"):
+            self.over = max(self.over, status["round"])
+            self._changed.set()
+
+    def wait(self, stopping: threading.Event, on_pause: Callable[[int], None]) -> bool:
+        """Returns once no announced round is still being collected or trained (or stopping is set); True when it
+        waited, after on_pause(round) first."""
+        if self.announced <= self.over:
+            return False
+        on_pause(self.announced)
+        while self.announced > self.over and not stopping.is_set():
+            self._changed.wait(1.0)
+            self._changed.clear()
+        return True
+
+
+class PlayerProgress:
+    """RUN_DIR/player/progress.json: the last frame the player sent, for a restarted player to resume after it."""
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.path = Path(run_dir) / "player" / "progress.json"
+
+    def resume_after(self) -> int:
+        """The stamp of the last frame a previous run sent (-1: none)."""
+        return json.loads(self.path.read_text())["last_stamp_ns"] if self.path.exists() else -1
+
+    def write(self, last_stamp_ns: int, sent: int) -> None:
+        write_json(self.path, {"last_stamp_ns": last_stamp_ns, "sent": sent})

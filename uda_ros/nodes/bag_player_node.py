@@ -17,18 +17,15 @@ first goes back in time, as a bag replayed on a robot does (docs/ROBOT.md "Fault
 
 from __future__ import annotations
 
-import json
-import threading
-import time
 from pathlib import Path
 
 from uda_ros.errors import InputError
 from uda_ros.graph import SERVICE_ADAPT, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.graph.params.bag_player import BagPlayerParams
-from uda_ros.graph.playback import Acks, Playback, RateClock
+from uda_ros.graph.playback import (Acks, Playback, PlayerProgress, RateClock, RoundPause, frame_messages, frame_topics,
+                                    pass_line, playing_line, poll)
 from uda_ros.graph.rounds import Round, parse_round_status
 from uda_ros.io import image_codec as codec
-from uda_ros.io.atomic import write_json
 from uda_ros.io.topics import BagTopics
 from uda_ros.nodes.messages import (TRIGGER, decode, encode, latched_qos, ros_type, stamp_of, state_qos, stream_qos,
                                     string)
@@ -46,9 +43,8 @@ class BagPlayerNode(UdaNode[BagPlayerParams]):
         self.topics = BagTopics()
         self.playback = Playback.open(p.bag, p.test_bag, p.adapt_fraction, self.topics)
         self.sequence = self.playback.sequence
-        self.progress_path = Path(p.run_dir) / "player" / "progress.json"
-        self.resume_after = (json.loads(self.progress_path.read_text())["last_stamp_ns"]
-                             if p.resume and self.progress_path.exists() else -1)
+        self._progress = PlayerProgress(p.run_dir)
+        self.resume_after = self._progress.resume_after() if p.resume else -1
         self._acks = Acks()
         self.sent = 0
         self.ack_timeouts = 0
@@ -56,59 +52,34 @@ class BagPlayerNode(UdaNode[BagPlayerParams]):
         self._write_progress = report_progress(self, Path(p.run_dir), lambda: {
             "played": self.sent, "frames": self.sequence.frames * p.passes, "lost": self.lost})
 
-        t = self.topics
         qos = stream_qos(p.qos_depth)
-        color_topic, color_type = ((t.color_compressed, codec.COMPRESSED_IMAGE)
-                                   if p.color_format in ("jpeg", "png") else (t.color, codec.IMAGE))
-        self._pubs = {name: self.create_publisher(ros_type(msgtype), topic, qos) for name, topic, msgtype in (
-            ("color", color_topic, color_type), ("depth", t.depth, codec.IMAGE), ("info", t.camera_info, codec.CAMERA_INFO),
-            ("pose", t.pose, codec.POSE_STAMPED), ("gt", t.semantic_gt, codec.IMAGE), ("instance", t.instance_gt, codec.IMAGE))}
+        self._pubs = {name: self.create_publisher(ros_type(msgtype), topic, qos)
+                      for name, (topic, msgtype) in frame_topics(self.topics, p.color_format).items()}
         self._seq_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_SEQUENCE, latched_qos())
         self._seq_pub.publish(string(self.sequence.to_json()))
         self._adapt = self.create_client(ros_type(TRIGGER), SERVICE_ADAPT)
-        self._rounds = [-1, -1]  # the newest round announced, the newest over (done or failed)
-        self._round_over = threading.Event()
+        self._rounds = RoundPause()
         if p.pause_for_rounds:
             self.subscribe(codec.STRING, TOPIC_ROUND, self._on_round, state_qos())
             self.subscribe(codec.STRING, TOPIC_ROUND_STATUS, self._on_round_status, state_qos())
-        self.get_logger().info(f"{p.bag}: {self.sequence.frames} frames, {self.sequence.adapt_frames} adapt, test "
-                               f"from {self.sequence.test_start_ns} ns" + (f"; resuming after {self.resume_after} ns"
-                                                                           if self.resume_after >= 0 else ""))
+        self.get_logger().info(playing_line(p.bag, self.sequence, self.resume_after))
         self.start_worker(self._play, "player")
 
     # --- rounds (pause_for_rounds) ------------------------------------------------------------------
 
     def _on_round(self, raw: bytes) -> None:
-        self._rounds[0] = max(self._rounds[0], Round.from_json(decode(raw, codec.STRING, TOPIC_ROUND).data).index)
+        self._rounds.announce(Round.from_json(decode(raw, codec.STRING, TOPIC_ROUND).data).index)
 
     def _on_round_status(self, raw: bytes) -> None:
-        status = parse_round_status(decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data)
-        if status["state"] in ("done", "failed"):
-            self._rounds[1] = max(self._rounds[1], status["round"])
-            self._round_over.set()
-
-    def _await_round(self) -> bool:
-        """With pause_for_rounds: returns once no announced round is still being collected or trained; True
-        when it paused."""
-        if self._rounds[0] <= self._rounds[1]:
-            return False
-        self.get_logger().info(f"pausing for round {self._rounds[0]}")
-        while self._rounds[0] > self._rounds[1] and not self.stopping.is_set():
-            self._round_over.wait(1.0)
-            self._round_over.clear()
-        return True
+        self._rounds.status(parse_round_status(decode(raw, codec.STRING, TOPIC_ROUND_STATUS).data))
 
     # --- acknowledgements ---------------------------------------------------------------------------
 
     def _subscribe_acks(self) -> None:
         """Subscribes to each acknowledgement topic with the type the graph advertises for it."""
         for topic in dict.fromkeys([*self.params.wait_for, *self.params.wait_for_posed]):
-            deadline = time.monotonic() + self.params.startup_timeout_s
-            msgtype = None
-            while msgtype is None and time.monotonic() < deadline and not self.stopping.is_set():
-                msgtype = dict(self.get_topic_names_and_types()).get(topic, [None])[0]
-                if msgtype is None:
-                    time.sleep(0.2)
+            msgtype = poll(lambda _, topic=topic: dict(self.get_topic_names_and_types()).get(topic, [None])[0],
+                           lambda found: found is not None, None, self.params.startup_timeout_s, self.stopping, 0.2)
             if msgtype is None:
                 raise InputError(f"{topic}: nobody publishes it; cannot use it for flow control")
             self._acks.watch(topic)
@@ -154,34 +125,24 @@ class BagPlayerNode(UdaNode[BagPlayerParams]):
 
     def _await_nodes(self) -> None:
         timeout = self.params.startup_timeout_s
-        deadline = time.monotonic() + timeout
-        missing = list(self.params.wait_for_nodes)
-        while missing and time.monotonic() < deadline and not self.stopping.is_set():
-            names = dict((n, ns) for n, ns in self.get_node_names_and_namespaces())
-            # Nodes create their subscriptions last, after loading models and maps: up = subscribed.
-            missing = [n for n in missing if not (n in names and self.get_subscriber_names_and_types_by_node(n, names[n]))]
-            if missing:
-                time.sleep(0.5)
+        missing = poll(self._not_up, lambda left: not left, list(self.params.wait_for_nodes), timeout, self.stopping,
+                       0.5)
         if missing:
             self.get_logger().warning(f"nodes not up after {timeout:.0f} s: {', '.join(missing)}; playing anyway")
+
+    def _not_up(self, left: list[str]) -> list[str]:
+        names = dict((n, ns) for n, ns in self.get_node_names_and_namespaces())
+        # Nodes create their subscriptions last, after loading models and maps: up = subscribed.
+        return [n for n in left if not (n in names and self.get_subscriber_names_and_types_by_node(n, names[n]))]
 
     # --- playback -----------------------------------------------------------------------------------
 
     def _publish(self, frame) -> None:
-        s, pub, p = frame.stamp_ns, self._pubs, self.params
-        pub["info"].publish(encode(codec.encode_camera_info(frame.intrinsics, s)))
-        pub["depth"].publish(encode(codec.encode_depth(frame.depth, s, p.depth_encoding)))
-        if frame.pose is not None:
-            pub["pose"].publish(encode(codec.encode_pose(frame.pose, s)))
-        if frame.semantic_gt is not None:
-            pub["gt"].publish(encode(codec.encode_mono8(frame.semantic_gt, s)))
-        if frame.instance_gt is not None:
-            pub["instance"].publish(encode(codec.encode_instance(frame.instance_gt, s)))
-        pub["color"].publish(encode(codec.encode_color(frame.rgb, s, p.color_format)))
+        for name, msg in frame_messages(frame, self.params.color_format, self.params.depth_encoding):
+            self._pubs[name].publish(encode(msg))
 
     def _new_pass(self, n: int) -> None:
-        self.get_logger().warning(f"pass {n + 1} of {self.params.passes}: playing the bag again from its start, back "
-                                  f"in time; the nodes take it as a time jump (on_time_jump {self.params.on_time_jump})")
+        self.get_logger().warning(pass_line(n, self.params.passes, self.params.on_time_jump))
 
     def _play(self) -> None:
         p = self.params
@@ -199,14 +160,14 @@ class BagPlayerNode(UdaNode[BagPlayerParams]):
                 return
             if n == 0 and frame.stamp_ns <= self.resume_after:
                 continue
-            if self._await_round():
+            if self._rounds.wait(self.stopping, lambda index: self.get_logger().info(f"pausing for round {index}")):
                 clock.restart()  # the real-time clock starts again after the pause
             self.stopping.wait(clock.delay(frame.stamp_ns, self.sequence.is_test(frame.stamp_ns)))
             topics = [*p.wait_for, *(p.wait_for_posed if frame.pose is not None else ())]
             self._send(frame, topics, clock.rate)
             self.sent += 1
             last = frame.stamp_ns
-            write_json(self.progress_path, {"last_stamp_ns": last, "sent": self.sent})
+            self._progress.write(last, self.sent)
             if self.sent % 50 == 0:
                 self.get_logger().info(f"sent {self.sent} frames ({self.ack_timeouts} acknowledgement timeouts)")
         if self.flow_control and clock.rate > 0 and last is not None:

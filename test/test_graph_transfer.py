@@ -9,7 +9,7 @@ import random
 import numpy as np
 import pytest
 
-from uda_ros.graph.transfer import Assembler, ChunkHeader, file_sha256, save, split
+from uda_ros.graph.transfer import Assembler, ChunkHeader, file_sha256, local_copy, save, split
 
 
 class Clock:
@@ -134,6 +134,16 @@ def test_save_writes_the_bytes_under_the_final_name_only(payload, tmp_path):
     out = tmp_path / "models" / "a.pt"
     assert save(payload.read_bytes(), out) == out and out.read_bytes() == payload.read_bytes()
     assert [p.name for p in out.parent.iterdir()] == ["a.pt"]  # no temporary left beside it
+
+
+def test_a_local_copy_is_the_first_candidate_of_the_transfer_s_size(payload, tmp_path):
+    header = next(split(payload, 1024))[0]
+    short = tmp_path / "short.pt"
+    short.write_bytes(b"x")
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(payload.read_bytes())
+    assert local_copy(header, tmp_path / "none.pt", short, copy, payload) == copy
+    assert local_copy(header, tmp_path / "none.pt", short) is None
 
 
 def test_chunk_messages_round_trip_through_cdr(payload):

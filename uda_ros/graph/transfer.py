@@ -176,6 +176,12 @@ class Assembler:
             return None if t is None else (t.header, len(t.have))
 
 
+def local_copy(header: ChunkHeader, *candidates: Path) -> Path | None:
+    """The first of `candidates` that is a file of the transfer's size: possibly the file itself, already here (its
+    SHA-256 is for the loader to check)."""
+    return next((c for c in candidates if c.is_file() and c.stat().st_size == header.size), None)
+
+
 def save(data: bytes | bytearray, path: str | Path) -> Path:
     """Bytes that add() verified to `path`, written to a temporary sibling and renamed into place, so a
     node killed while writing leaves no file under the final name."""

@@ -22,7 +22,7 @@ import numpy as np
 from uda_ros.errors import InputError
 from uda_ros.graph.keep_latest import KeepLatest
 from uda_ros.graph.params.segmentation import SegmentationParams
-from uda_ros.graph.transfer import Assembler, ChunkHeader, file_sha256, save
+from uda_ros.graph.transfer import Assembler, ChunkHeader, file_sha256, local_copy, save
 from uda_ros.io import image_codec as codec
 from uda_ros.nodes.messages import CHUNK, LabelPublisher, chunk_qos, decode, decode_chunk, state_qos
 from uda_ros.nodes.node_base import UdaNode
@@ -118,8 +118,7 @@ class SegmentationNode(UdaNode[SegmentationParams]):
             self._offered.add(header.sha256)
             # The trainer's own file (same host) or one received before (a restart): the swap loop checks its
             # hash while the chunks keep coming, and stops their assembly if it matches.
-            local = next((c for c in (Path(header.path), self._received_path(header))
-                          if c.is_file() and c.stat().st_size == header.size), None)
+            local = local_copy(header, Path(header.path), self._received_path(header))
             if local is not None:
                 self._updates.put(_Update(local, header.sha256))
         received = self._assembler.add(header, data)

@@ -1,16 +1,13 @@
 """Label rendering node: selects the adapt keyframes, runs the adaptation rounds, renders Y^MC (and Y^IR3D).
 
-Keyframes are chosen from the adapt frames (rounds.KeyframeSelector), stored (pose, intrinsics) in
-RUN_DIR/render/keyframes and announced on /uda/keyframe so the refine and trainer nodes keep their
-colour. A frame is seen on camera_info and pose; one whose stamp never gets a pose (known once a
-later pose arrives, or at the end of the sequence) is a keyframe without pose, rendered all
-unlabeled, as `uda-ros adapt` does. A round (rounds.RoundScheduler: every_n_keyframes, or the /uda/adapt
-service at the end of the sequence) asks the mapper for a fresh snapshot, announces itself on
-/uda/round, waits until the trainer is collecting it, and publishes the round's labels with each keyframe's
-stamp (render_outputs.RoundOutput). A new round waits for the trainer to finish the previous one
-(render_rounds.RoundGate): rounds that fall due meanwhile are coalesced into it. In continual "previous" mode a
-round renders only its new keyframes and the replay memory, and with keyframe_cap the oldest keyframes not in
-the memory are dropped (announced on /uda/keyframe/drop). State is saved after every change: a restart resumes.
+A frame is camera_info + pose at one stamp; keyframes are chosen from the adapt frames (rounds.KeyframeSelector),
+stored (pose, intrinsics) in RUN_DIR/render/keyframes and announced; a stamp that never gets a pose is a keyframe
+without pose, rendered all unlabeled, as `uda-ros adapt` does. A round (rounds.RoundScheduler: every_n_keyframes,
+or /uda/adapt at the end of the sequence) starts once the trainer has finished the one before (render_rounds.
+RoundGate; rounds due meanwhile are coalesced into it), takes a fresh map snapshot, announces itself on /uda/round,
+waits until the trainer collects it and publishes its labels (render_outputs.RoundOutput). In continual "previous"
+mode a round renders its new keyframes and the replay memory; keyframe_cap drops the oldest keyframes not in it.
+State is saved after every change: a restart resumes.
 """
 
 from __future__ import annotations
@@ -24,8 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from uda_ros.errors import InputError
-from uda_ros.graph import (SERVICE_ADAPT, TOPIC_KEYFRAME, TOPIC_KEYFRAME_DROP, TOPIC_ROUND,
-                           TOPIC_ROUND_STATUS, TOPIC_SEQUENCE)
+from uda_ros.graph import SERVICE_ADAPT, TOPIC_ROUND, TOPIC_ROUND_STATUS, TOPIC_SEQUENCE
 from uda_ros.graph.params.render import RenderParams
 from uda_ros.graph.pose_match import Offer
 from uda_ros.graph.render_rounds import FrameInput, KeyframeBook, RoundGate, collecting, releases
@@ -33,10 +29,9 @@ from uda_ros.graph.rounds import SequenceInfo, parse_round_status
 from uda_ros.graph.sync import TimeJump
 from uda_ros.io import image_codec as codec
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
-from uda_ros.nodes.messages import (HEADER, TRIGGER, decode, latched_qos, ros_type, stamp_header, state_qos,
-                                    stream_qos, string)
+from uda_ros.nodes.messages import TRIGGER, decode, latched_qos, ros_type, state_qos, string
 from uda_ros.nodes.node_base import UdaNode
-from uda_ros.nodes.render_outputs import MapSnapshots, RoundOutput
+from uda_ros.nodes.render_outputs import KeyframeAnnouncer, MapSnapshots, RoundOutput
 from uda_ros.nodes.runtime import report_progress, run, watch_stall
 
 
@@ -56,8 +51,7 @@ class RenderNode(UdaNode[RenderParams]):
         self._lock = threading.Lock()
         self._wake = threading.Event()
 
-        self._keyframe_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME, stream_qos(100))
-        self._drop_pub = self.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME_DROP, stream_qos(100))
+        self._announce = KeyframeAnnouncer(self)
         self._round_pub = self.create_publisher(ros_type(codec.STRING), TOPIC_ROUND, latched_qos())
         self.output = RoundOutput(self, p)
         self._snapshots = MapSnapshots(self, p)
@@ -111,15 +105,11 @@ class RenderNode(UdaNode[RenderParams]):
         faults = self.params.faults
         with self._lock:
             dropped = self.book.time_jump(faults.reset_map)
-            self._announce_drops(dropped)
+            self._announce.dropped(dropped)
         kept = f"{len(dropped)} keyframes dropped" if faults.reset_map else \
             f"{len(self.book.scheduler.keyframes)} keyframes kept"
         self.get_logger().warning(f"{jump.describe()}: keyframe selection restarted, {kept} "
                                   f"(on_time_jump {faults.on_time_jump})")
-
-    def _announce_drops(self, dropped) -> None:
-        for old in dropped:
-            self._drop_pub.publish(stamp_header(old, "drop"))
 
     def _offer(self, jump: TimeJump | None, offers: Iterator[Offer]) -> None:
         """Adapt frames for the keyframe selector, in the order PoseMatcher gives them, after a time jump's reset."""
@@ -133,12 +123,12 @@ class RenderNode(UdaNode[RenderParams]):
 
     def _offer_locked(self, stamp: int, pose: np.ndarray | None) -> None:
         taken = self.book.offer(stamp, pose, self.frames.camera, self.sequence.room_of(stamp))
-        self._announce_drops(taken.dropped)
+        self._announce.dropped(taken.dropped)
         if taken.cap_reached:
             self.get_logger().info(f"keyframe cap {self.params.keyframe_cap} reached: dropping the oldest "
                                    "keyframes not in the replay memory from now on")
         if taken.keyframe is not None:
-            self._keyframe_pub.publish(stamp_header(taken.keyframe, "adapt"))
+            self._announce.keyframe(taken.keyframe)
 
     def _on_adapt(self, request, response):
         with self._lock:

@@ -1,5 +1,5 @@
-"""The render node's outputs: Y^MC with its hit mask and confidence, and with the instance layer on, Y^IR3D;
-and its input at round time, the mapper's snapshot.
+"""The render node's outputs: its keyframes, Y^MC with its hit mask and confidence, and with the instance layer
+on, Y^IR3D; and its input at round time, the mapper's snapshot.
 
 Y^IR3D needs the refine node's masks of each keyframe, which come after its Y^MC: InstanceOutput keeps the
 round's instance layer (graph/instance_round.py), lifts each mask image as it arrives and, once every
@@ -17,16 +17,33 @@ import numpy as np
 
 from uda_ros.constants import FRAME_ID_CAMERA, TOPIC_MULTIVIEW_CONFIDENCE
 from uda_ros.errors import InputError
-from uda_ros.graph import INSTANCE_LAYER_FILE, SERVICE_MAP_SNAPSHOT, TOPIC_INSTANCE3D_HIT, TOPIC_MULTIVIEW_HIT
+from uda_ros.graph import (INSTANCE_LAYER_FILE, SERVICE_MAP_SNAPSHOT, TOPIC_INSTANCE3D_HIT, TOPIC_KEYFRAME,
+                           TOPIC_KEYFRAME_DROP, TOPIC_MULTIVIEW_HIT)
 from uda_ros.graph.instance_round import InstanceRound
 from uda_ros.graph.params.render import RenderParams
 from uda_ros.io import image_codec as codec
 from uda_ros.mapping.instance_layer import InstanceConfig
 from uda_ros.mapping.label_renderer import LabelRenderer, RenderResult
 from uda_ros.mapping.semantic_tsdf import SemanticTSDF
-from uda_ros.nodes.messages import TRIGGER, LabelPublisher, decode, encode, ros_type, stream_qos
+from uda_ros.nodes.messages import HEADER, TRIGGER, LabelPublisher, decode, encode, ros_type, stamp_header, stream_qos
 from uda_ros.nodes.node_base import UdaNode
 from uda_ros.nodes.runtime import call_trigger
+
+
+class KeyframeAnnouncer:
+    """/uda/keyframe for every keyframe selected (the refine and trainer nodes keep its colour), /uda/keyframe/drop
+    for every one the render node no longer keeps (keyframe_cap, reset_map: every store forgets it)."""
+
+    def __init__(self, node: UdaNode) -> None:
+        self._keyframe = node.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME, stream_qos(100))
+        self._drop = node.create_publisher(ros_type(HEADER), TOPIC_KEYFRAME_DROP, stream_qos(100))
+
+    def keyframe(self, stamp: int) -> None:
+        self._keyframe.publish(stamp_header(stamp, "adapt"))
+
+    def dropped(self, stamps) -> None:
+        for stamp in stamps:
+            self._drop.publish(stamp_header(stamp, "drop"))
 
 
 class MapSnapshots:

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from uda_ros.constants import OPTIONAL_STRATEGIES, STRATEGIES
+from uda_ros.constants import STRATEGIES
 from uda_ros.sim.seeds import BUILDING_EVAL_SEEDS, TARGET_EVAL_SEEDS, TRAINING_SEEDS
 
 #: The tables, in the order they are made.
@@ -45,8 +45,9 @@ class RoomTables:
     rooms: tuple[int, ...] = TARGET_EVAL_SEEDS
     train_seeds: tuple[int, ...] = TRAINING_SEEDS
     voxel_size: float = 0.05
-    #: The paper's five and IR_3D (opt-in in `uda-ros adapt`), side by side.
-    strategies: tuple[str, ...] = STRATEGIES + OPTIONAL_STRATEGIES
+    #: The paper's five and IR_3D (opt-in in `uda-ros adapt`), side by side; IR_G3D is left out (no gain over
+    #: IR_GI on development rooms 110, 111: docs/results/ablations/ir_3d_recipe_dev_rooms.md).
+    strategies: tuple[str, ...] = (*STRATEGIES, "ir_3d")
     #: same: one walk, adapt on the first 80 %, test on the rest; cross: adapt on walk 0, test on walk 1.
     same_frames: int = 300
     cross_frames: int = 150

@@ -34,7 +34,7 @@ from uda_ros.mapping.semantic_tsdf import SemanticTSDF, valid_pose  # noqa: E402
 from uda_ros.models.checkpoint import load_default_model  # noqa: E402
 from uda_ros.models.predictor import Predictor  # noqa: E402
 from uda_ros.pipeline.config import AdaptConfig  # noqa: E402
-from uda_ros.pipeline.stages import (build_segmenter, instance_masker, instance_purity,  # noqa: E402
+from uda_ros.pipeline.stages import (InformedMasks, build_segmenter, instance_masker, instance_purity,  # noqa: E402
                                      pseudo_label_quality)
 from uda_ros.refine.refine import refine_labels  # noqa: E402
 
@@ -63,7 +63,7 @@ def main() -> int:
     for frame in tqdm(itertools.islice(iter(reader), adapt.start, adapt.stop), total=len(adapt), desc="integrate"):
         y_stars.append(predictor.predict(frame.rgb))
         tsdf.integrate_frame(frame, y_stars[-1])
-    masker = instance_masker(build_segmenter(cfg.segmenter), cfg.refine)
+    masker = instance_masker(InformedMasks(build_segmenter(cfg.segmenter), cfg.refine))
     layers = [InstanceLayer(InstanceConfig(**r)) for r in rules]
     renderer = LabelRenderer(tsdf, cfg.render)
     sets: dict[str, list[np.ndarray]] = {"pt": [], "mc": [], "ir_i": []}

@@ -40,14 +40,15 @@ class RefineNode(UdaNode[RefineParams]):
         p = self.params
         self.faults = p.faults
         self.color_topic, color_type = p.color_input
-        from uda_ros.pipeline.stages import build_segmenter, instance_masker, make_refiners
+        from uda_ros.pipeline.stages import InformedMasks, build_segmenter, instance_masker, make_refiners
 
         refine = RefineConfig(p.grid_spacing, p.min_area_frac)
-        seg = build_segmenter(p.segmenter, sam_checkpoint=Path(p.sam_checkpoint) if p.sam_checkpoint else None,
-                              device=p.device)
-        self.refiners = make_refiners(p.label_sets, p.segmenter, refine=refine, seg=seg)
-        # The 3D instance layer's input: the masks IR_I paints, sent to the render node, which holds the map.
-        self.masker = instance_masker(seg, refine) if p.instance_masks else None
+        informed = InformedMasks(build_segmenter(p.segmenter, device=p.device,
+                                                 sam_checkpoint=Path(p.sam_checkpoint) if p.sam_checkpoint else None),
+                                 refine)
+        self.refiners = make_refiners(p.label_sets, p.segmenter, refine=refine, informed=informed)
+        # The 3D instance layer's input: the masks IR_I paints (made once), sent to the render node beside the map.
+        self.masker = instance_masker(informed) if p.instance_masks else None
         self.store = FrameStore(Path(p.run_dir) / "refine" / "keyframes")
         self.depth_topic, self.instance_topic = p.depth_topic, p.instance_topic
         oracle = p.segmenter == "oracle"

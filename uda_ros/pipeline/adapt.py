@@ -28,7 +28,7 @@ from uda_ros.io.split import adapt_count
 from uda_ros.io.topics import BagTopics
 from uda_ros.pipeline.config import REFINED_SETS, AdaptConfig, label_sets_needed, needs_instances
 from uda_ros.pipeline.round import EvalFrames, ReportContext, RoundData, RoundOutcome, round_provenance, run_round
-from uda_ros.pipeline.stages import build_segmenter, instance_masker, make_refiners
+from uda_ros.pipeline.stages import InformedMasks, build_segmenter, instance_masker, make_refiners
 
 
 @dataclass
@@ -233,11 +233,12 @@ def _label_pass(run: AdaptRun, bags: _Bags, tsdf, y_stars: list[np.ndarray], clo
     cfg, reader = run.config, bags.reader
     refined = label_sets_needed(cfg.strategies)
     instances = needs_instances(cfg.strategies)
-    seg = (build_segmenter(cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint, device=cfg.device)
-           if refined or instances else None)
-    refiners = make_refiners(refined, cfg.segmenter, refine=cfg.refine, seg=seg)
+    # One segmenter and one set of informed masks per frame, for IR_I and the instance layer both.
+    informed = (InformedMasks(build_segmenter(cfg.segmenter, sam_checkpoint=cfg.sam_checkpoint, device=cfg.device),
+                              cfg.refine) if refined or instances else None)
+    refiners = make_refiners(refined, cfg.segmenter, refine=cfg.refine, informed=informed)
     layer = InstanceLayer(InstanceConfig(voxel_size=cfg.voxel_size)) if instances else None
-    masker = instance_masker(seg, cfg.refine) if instances else None
+    masker = instance_masker(informed) if instances else None
     lifted: list[tuple[np.ndarray, np.ndarray]] = []  # (mask image, instance of each mask) per posed frame
     oracles = (make_refiners(list(REFINED_SETS), "oracle", refine=cfg.refine)
                if reader.has_instance_gt and reader.has_semantic_gt and cfg.segmenter != "oracle" else {})

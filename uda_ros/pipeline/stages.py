@@ -32,39 +32,61 @@ def build_segmenter(segmenter: str = "geometric", *, sam_checkpoint: Path | None
     return make_segmenter(segmenter, **kwargs)
 
 
+class InformedMasks:
+    """fn(frame, y_mc) -> (N, H, W) disjoint masks of the informed prompts, made once per frame for IR_I and the 3D
+    instance layer both: asked again with the same frame and Y^MC objects, it returns the masks it made last."""
+
+    def __init__(self, seg, refine: RefineConfig = RefineConfig()) -> None:
+        self.seg, self.refine = seg, refine
+        self._last: tuple[Frame, np.ndarray, np.ndarray] | None = None
+
+    def __call__(self, frame: Frame, y_mc: np.ndarray) -> np.ndarray:
+        from uda_ros.refine.refine import informed_masks
+
+        if self._last is None or self._last[0] is not frame or self._last[1] is not y_mc:
+            masks = informed_masks(frame.rgb, y_mc, self.seg, self.refine, depth=frame.depth,
+                                   intrinsics=frame.intrinsics, instance_gt=frame.instance_gt)
+            self._last = (frame, y_mc, masks)
+        return self._last[2]
+
+
 def make_refiners(sets: Iterable[str], segmenter: str = "geometric", *, sam_checkpoint: Path | None = None,
                   device: str = "cpu", refine: RefineConfig = RefineConfig(),
-                  segmenter_options: Mapping[str, object] | None = None, seg=None) -> dict[str, RefineFn]:
+                  segmenter_options: Mapping[str, object] | None = None,
+                  informed: InformedMasks | None = None) -> dict[str, RefineFn]:
     """{"ir_g": fn(frame, y_mc) -> Y^IR, "ir_i": ...} for the requested refined label sets.
 
-    segmenter_options go to the segmenter's constructor (e.g. GeometricConfig fields); seg: a segmenter
-    built already (build_segmenter), shared with the instance layer's masks (instance_masker).
+    segmenter_options go to the segmenter's constructor (e.g. GeometricConfig fields); informed: the informed
+    masks of a segmenter built already (build_segmenter), which the instance layer's masks share
+    (instance_masker), so that IR_I and the layer prompt the segmenter once per frame.
     """
     sets = [s for s in sets if s in REFINED_SETS]
     if not sets:
         return {}
     from uda_ros.refine.refine import refine_grid, refine_informed
 
-    if seg is None:
-        seg = build_segmenter(segmenter, sam_checkpoint=sam_checkpoint, device=device,
-                              segmenter_options=segmenter_options)
-    fns = {"grid": refine_grid, "informed": refine_informed}
+    if informed is None:
+        informed = InformedMasks(build_segmenter(segmenter, sam_checkpoint=sam_checkpoint, device=device,
+                                                 segmenter_options=segmenter_options), refine)
+    seg = informed.seg
 
-    def bind(fn) -> RefineFn:
-        return lambda frame, y_mc: fn(frame.rgb, y_mc, seg, refine, depth=frame.depth,
-                                      intrinsics=frame.intrinsics, instance_gt=frame.instance_gt)
+    def grid(frame: Frame, y_mc: np.ndarray) -> np.ndarray:
+        return refine_grid(frame.rgb, y_mc, seg, refine, depth=frame.depth, intrinsics=frame.intrinsics,
+                           instance_gt=frame.instance_gt)
 
-    return {n: bind(fns[REFINED_SETS[n]]) for n in sets}
+    def informed_labels(frame: Frame, y_mc: np.ndarray) -> np.ndarray:
+        return refine_informed(frame.rgb, y_mc, seg, refine, masks=informed(frame, y_mc))
+
+    fns = {"grid": grid, "informed": informed_labels}
+    return {n: fns[REFINED_SETS[n]] for n in sets}
 
 
-def instance_masker(seg, refine: RefineConfig = RefineConfig()) -> Callable[[Frame, np.ndarray], np.ndarray]:
+def instance_masker(informed: InformedMasks) -> Callable[[Frame, np.ndarray], np.ndarray]:
     """fn(frame, y_mc) -> (H, W) uint16 image of the informed prompts' disjoint masks (k = mask k, 0 = none):
-    the masks IR_I paints, which the 3D instance layer lifts (mapping/instance_layer.py)."""
+    the masks IR_I paints (the same InformedMasks), which the 3D instance layer lifts (mapping/instance_layer.py)."""
     from uda_ros.mapping.instance_layer import mask_image
-    from uda_ros.refine.refine import informed_masks
 
-    return lambda frame, y_mc: mask_image(informed_masks(frame.rgb, y_mc, seg, refine, depth=frame.depth,
-                                                         intrinsics=frame.intrinsics, instance_gt=frame.instance_gt))
+    return lambda frame, y_mc: mask_image(informed(frame, y_mc))
 
 
 def strategy_dataset(images: list[np.ndarray], labels: Mapping[str, list[np.ndarray]], strategy: str,

@@ -133,10 +133,13 @@ def refine_informed(
     y_mc: np.ndarray,
     segmenter: PromptableSegmenter,
     cfg: RefineConfig = RefineConfig(),
+    masks: np.ndarray | None = None,
     **frame_kw,
 ) -> np.ndarray:
-    """Y^IR with one box + point prompt per Y^MC component larger than cfg.min_area_frac of the image."""
-    masks = informed_masks(rgb, y_mc, segmenter, cfg, **frame_kw)
+    """Y^IR with one box + point prompt per Y^MC component larger than cfg.min_area_frac of the image; masks:
+    informed_masks() of this frame when made already (the 3D instance layer lifts the same ones)."""
+    if masks is None:
+        masks = informed_masks(rgb, y_mc, segmenter, cfg, **frame_kw)
     return refine_labels(y_mc, masks, order="given", min_majority=cfg.min_majority, min_labelled=cfg.min_labelled)
 
 

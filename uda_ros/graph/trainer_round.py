@@ -198,34 +198,34 @@ def gather_round(rnd: Round, frames: FrameStore, labels: FrameStore, cfg: AdaptC
             f"(first: {skipped[0]})")
     log(f"round {rnd.index}: {len(stamps)} of {len(rnd.keyframes)} keyframes complete and posed "
         f"({', '.join(['pt', *sets])}; {len(unposed)} without pose)")
-    hits = _hit_masks(rnd, stamps, images, labels, MC_HIT, log)  # Y^MC pixels from a real map hit
+
+    def masks(store: FrameStore, name: str, left_out_of: str) -> list[np.ndarray | None]:
+        return [None if a is None else a.astype(bool)
+                for a in _per_keyframe(rnd, stamps, images, store, name, left_out_of, log)]
+
+    hits = masks(labels, MC_HIT, "coverage")  # Y^MC pixels from a real map hit
     # The pixels a 3D instance painted, when Y^IR3D is made (all of a round's, or coverage.ir_3d is left out).
-    painted = _hit_masks(rnd, stamps, images, labels, INSTANCE_HIT, log) if INSTANCE_SET in sets else []
+    painted = masks(labels, INSTANCE_HIT, "coverage") if INSTANCE_SET in sets else []
     confidence = label_sets.pop(MC_CONFIDENCE, [])
     # Instance ground truth of every keyframe, or none (instance_purity scores a round's keyframes all or not at all).
-    instances = [_fitting(frames, s, "instance", rgb.shape[:2]) for s, rgb in zip(stamps, images, strict=True)]
+    instances = _per_keyframe(rnd, stamps, images, frames, "instance", "instance purity", log)
     return stamps, RoundData(images, label_sets, gts, hits=hits, confidence=confidence,
                              instances=instances if all(x is not None for x in instances) else [],
                              instance_hits=painted if all(h is not None for h in painted) else [])
 
 
-def _fitting(store: FrameStore, stamp: int, name: str, hw: tuple[int, int]) -> np.ndarray | None:
-    """The stored array `name` of a keyframe when it has one of its colour image's size, else None."""
-    array = store.get(stamp, name) if store.has(stamp, name) else None
-    return array if array is not None and array.shape == hw else None
-
-
-def _hit_masks(rnd: Round, stamps: Sequence[int], images: Sequence[np.ndarray], labels: FrameStore, name: str,
-               log: Callable[[str], None]) -> list[np.ndarray | None]:
-    """The render node's per-keyframe mask `name` as bool, None for a keyframe without one or of the wrong size."""
+def _per_keyframe(rnd: Round, stamps: Sequence[int], images: Sequence[np.ndarray], store: FrameStore, name: str,
+                  left_out_of: str, log: Callable[[str], None]) -> list[np.ndarray | None]:
+    """Each keyframe's stored array `name`, None for a keyframe without one or with one not of its colour image's
+    size (logged: it is left out of `left_out_of` only)."""
     out: list[np.ndarray | None] = []
     for s, rgb in zip(stamps, images, strict=True):
-        hit = labels.get(s, name) if labels.has(s, name) else None
-        if hit is not None and hit.shape != rgb.shape[:2]:
-            log(f"round {rnd.index}: keyframe {s} ns: {name} mask is {hit.shape}, its colour image {rgb.shape[:2]}; "
-                "left out of coverage")
-            hit = None
-        out.append(None if hit is None else hit.astype(bool))
+        array = store.get(s, name) if store.has(s, name) else None
+        if array is not None and array.shape != rgb.shape[:2]:
+            log(f"round {rnd.index}: keyframe {s} ns: {name} mask is {array.shape}, its colour image "
+                f"{rgb.shape[:2]}; left out of {left_out_of}")
+            array = None
+        out.append(array)
     return out
 
 

@@ -18,22 +18,21 @@ def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
     assert len(commands) == sum(line.startswith("# ") for line in lines)  # a label above each command
     adapts = [c for c in commands if c.startswith("uda-ros adapt")]
     rooms, trains = len(seeds.TARGET_EVAL_SEEDS), len(seeds.TRAINING_SEEDS)
-    # same + cross (every training seed, and the weighted runs of the first), and the offline buildings
-    assert len(adapts) == 2 * rooms * (trains + 1) + len(seeds.BUILDING_EVAL_SEEDS)
+    # same + cross (every training seed, unweighted and weighted), and the offline buildings
+    assert len(adapts) == 2 * rooms * trains * 2 + len(seeds.BUILDING_EVAL_SEEDS)
     assert all("--keep-current" in c for c in adapts)
     main_runs = [c for c in adapts if "_5cm/" in c]
     weighted = [c for c in adapts if "--pseudo-weight" in c]
-    assert len(main_runs) == 2 * rooms * trains and len(weighted) == 2 * rooms
+    assert len(main_runs) == 2 * rooms * trains and len(weighted) == 2 * rooms * trains
     assert all("--strategies pt,mc,ir_g,ir_i,ir_gi,ir_3d " in c for c in main_runs)
-    # PT does not train: the weighted runs fine-tune the others again, first training seed, directories of their own
-    assert all("--strategies mc,ir_g,ir_i,ir_gi,ir_3d --pseudo-weight confidence " in c and "--seed 0 " in c
-               and "_5cm_confidence/train_seed0/" in c for c in weighted)
+    # PT does not train: the weighted runs fine-tune MC, IR_GI and IR_3D again, in directories of their own
+    assert all("--strategies mc,ir_gi,ir_3d --pseudo-weight confidence " in c
+               and re.search(r"--seed (\d) .*_5cm_confidence/train_seed\1/", c) for c in weighted)
     assert lines[:4] == [
         "## rooms 300,301,302,303,304,305,306,307,308,309: pt,mc,ir_g,ir_i,ir_gi,ir_3d with training seeds 0, 1, 2",
-        "## --pseudo-weight confidence: mc,ir_g,ir_i,ir_gi,ir_3d with training seed 0, tables of their own "
+        "## --pseudo-weight confidence: mc,ir_gi,ir_3d with training seeds 0, 1, 2, tables of their own "
         "(<protocol>_5cm_confidence)",
-        "## cost: 216 fine-tunings a protocol, 1.64 x the paper's five strategies alone (2.45 x with every training "
-        "seed weighted)",
+        "## cost: 264 fine-tunings a protocol, 2.00 x the paper's five strategies alone",
         f"## {len(commands)} steps: 23 sim, {len(adapts)} adapt, 9 table, 3 graph"]
     # no step touches a room or building of development, pre-training or the domain gap
     development = {*seeds.TARGET_DEV_SEEDS, *seeds.BUILDING_DEV_SEEDS, *seeds.SOURCE_TRAIN_SEEDS,
@@ -55,7 +54,7 @@ def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
                                                      "cross_5cm", "cross_5cm_confidence"]
     assert tables[0].count("/report.json") == 0 and tables[0].count("target_seed") == rooms * trains
     # no table mixes weighted and unweighted runs; a weighted run's pseudo-labels are the unweighted one's
-    assert all(c.count("_5cm_confidence/train_seed0/") == c.count("target_seed") == rooms
+    assert all(c.count("_5cm_confidence/train_seed") == c.count("target_seed") == rooms * trains
                and "--sections adapted" in c for c in tables[1::3])
     assert not any("_confidence" in c for c in tables[::3] + [tables[2]])
     assert "--sections pseudo_labels" in tables[2] and tables[2].count("train_seed0/") == rooms

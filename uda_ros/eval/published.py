@@ -9,12 +9,11 @@ bag, `uda-ros adapt --keep-current` a run whose provenance records this code, co
 invocation continues where it stopped and a change of code reruns what it changes.
 
 The room tables show the paper's five strategies and IR_3D side by side (one `uda-ros adapt` a room and
-training seed), and the same fine-tuned strategies again with confidence weighting (`--pseudo-weight
-confidence`) in runs and tables of their own (`same_5cm_confidence`, `cross_5cm_confidence`), so that no
-table mixes the two configurations. The weighted runs are made for the first training seed only: for
-every seed the room runs would cost 2.45 times the paper's five strategies alone, for the first 1.64
-times (RoomTables.relative_cost, in fine-tunings, the 3D instance layer's lifting aside; `--dry-run`
-prints it).
+training seed), and MC, IR_GI and IR_3D again with confidence weighting (`--pseudo-weight confidence`),
+every training seed, in runs and tables of their own (`same_5cm_confidence`, `cross_5cm_confidence`), so
+that no table mixes the two configurations. The room runs cost 2.00 times the paper's five strategies
+alone (RoomTables.relative_cost, in fine-tunings, the 3D instance layer's lifting aside; `--dry-run`
+prints it); weighting IR_G and IR_I too would make it 2.45.
 """
 
 from __future__ import annotations
@@ -51,21 +50,19 @@ class RoomTables:
     #: same: one walk, adapt on the first 80 %, test on the rest; cross: adapt on walk 0, test on walk 1.
     same_frames: int = 300
     cross_frames: int = 150
-    #: The weighted variant: its `--pseudo-weight`, and the training seeds it runs with (the first only: for
-    #: every seed the room runs would cost 2.45 times the paper's five alone, relative_cost).
+    #: The weighted variant: its `--pseudo-weight`, the strategies it fine-tunes again (MC against the two
+    #: best refined recipes; PT does not train) and the training seeds it runs with.
     weighting: str = "confidence"
-    weighted_seeds: tuple[int, ...] = TRAINING_SEEDS[:1]
-
-    @property
-    def weighted_strategies(self) -> tuple[str, ...]:
-        """The strategies the weighted runs fine-tune: every one but PT, which does not train."""
-        return tuple(s for s in self.strategies if s != "pt")
+    weighted_strategies: tuple[str, ...] = ("mc", "ir_gi", "ir_3d")
+    weighted_seeds: tuple[int, ...] = TRAINING_SEEDS
 
     def cost(self) -> float:
         """The room runs of one protocol in fine-tunings: per run one a strategy but PT (IR_GI's half epochs
         over both label sets count as one) and RUN_OVERHEAD."""
-        per_run = len(self.weighted_strategies) + RUN_OVERHEAD
-        return len(self.rooms) * per_run * (len(self.train_seeds) + len(self.weighted_seeds))
+        def runs(strategies: tuple[str, ...], seeds: tuple[int, ...]) -> float:
+            return len(seeds) * (sum(s != "pt" for s in strategies) + RUN_OVERHEAD)
+        return len(self.rooms) * (runs(self.strategies, self.train_seeds)
+                                  + runs(self.weighted_strategies, self.weighted_seeds))
 
     def relative_cost(self) -> float:
         """cost against the paper's five strategies alone, unweighted (the room tables before IR_3D and
@@ -134,12 +131,11 @@ class Plan:
         seeds = ", ".join(map(str, r.train_seeds))
         lines = [f"rooms {','.join(map(str, r.rooms))}: {','.join(r.strategies)} with training seeds {seeds}"]
         if r.weighted_seeds and {"same", "cross"} & set(tables):
-            every = replace(r, weighted_seeds=r.train_seeds).relative_cost()
             lines += [f"--pseudo-weight {r.weighting}: {','.join(r.weighted_strategies)} with training seed"
                       f"{'s' * (len(r.weighted_seeds) != 1)} {', '.join(map(str, r.weighted_seeds))}, tables of "
                       f"their own (<protocol>_{round(r.voxel_size * 100)}cm_{r.weighting})",
                       f"cost: {r.cost():g} fine-tunings a protocol, {r.relative_cost():.2f} x the paper's five "
-                      f"strategies alone ({every:.2f} x with every training seed weighted)"]
+                      "strategies alone"]
         return lines
 
     def _room_steps(self, protocol: str, paths: Paths, *, pseudo: bool, table: bool) -> list[Step]:

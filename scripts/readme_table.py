@@ -32,6 +32,8 @@ from uda_ros.mapping.config import MapConfig  # noqa: E402
 #: The tables the README shows; when new tables are committed, point these at them and rerun the script.
 TABLES = ROOT / "docs" / "results" / "tables"
 SAME, CROSS = TABLES / "same_5cm", TABLES / "cross_5cm"
+#: The committed run of scripts/demo.sh (its report.json, report.md and table).
+DEMO = ROOT / "docs" / "results" / "demo"
 ADAPTED = ("pt", "mc", "ir_g", "ir_i", "ir_gi")
 ADAPTED_NAMES = ("PT", "MC", "IR_G", "IR_I", "IR_GI")
 PSEUDO = ("pt", "mc", "ir_g", "ir_i")
@@ -66,7 +68,13 @@ def _leaves(d: dict) -> dict:
 
 
 def _method_config(report: dict, provenance: dict) -> dict:
-    cfg = {**_leaves(report.get("config", {})), **_leaves(provenance.get("config", {}))}
+    resolved = dict(provenance.get("config", {}))
+    # One training config a strategy (two-set strategies at half the epochs): compared, by strategy, but
+    # not flattened over the adapt config's settings, which the heading shows.
+    train = resolved.pop("train", None) or {}
+    cfg = {**_leaves(report.get("config", {})), **_leaves(resolved)}
+    cfg.update({f"train.{s}.{k}": v for s, t in train.items() if isinstance(t, dict) for k, v in t.items()
+                if k != "seed"})
     if "model" in cfg and cfg["model"]:
         cfg["model"] = Path(cfg["model"]).name
     return {k: v for k, v in cfg.items() if k not in PER_RUN}
@@ -114,6 +122,15 @@ def _room_names(table: Table) -> str:
 
 def provenance_line(table: Table, training: bool = True) -> str:
     """Rooms, seeds, commit and configuration of a table, for its block's heading (training=False: the map's only)."""
+    head = f"{_room_names(table)}"
+    if training:
+        seeds = ", ".join(map(str, table.seeds))
+        head += f", training seed{'s' if len(table.seeds) > 1 else ''} {seeds}"
+    return f"{head}; {settings_line(table, training)}"
+
+
+def settings_line(table: Table, training: bool = True) -> str:
+    """The commit and configuration of a table's reports."""
     c = table.config
     vote, today = c.get("vote_weight"), MapConfig().vote_weight
     if vote is None:
@@ -123,15 +140,12 @@ def provenance_line(table: Table, training: bool = True) -> str:
     else:
         vote_note = f"map votes by {vote} (`MapConfig.vote_weight`, today's default)"
     parts = [f"{c['segmenter']} segmenter", f"{c['voxel_size'] * 100:g} cm voxels", f"Y^MC fill {c['mc_fill']}"]
-    head = f"{_room_names(table)}"
     if training:
-        seeds = ", ".join(map(str, table.seeds))
-        head += f", training seed{'s' if len(table.seeds) > 1 else ''} {seeds}"
         parts += [f"{c['epochs']} epochs", f"lr {c['lr']:g}", f"batch {c['batch_size']}",
                   "BatchNorm frozen" if c["freeze_batchnorm"] else "BatchNorm updated"]
         if "loss" in c:
             parts.append(f"loss {c['loss']}")
-    return f"{head}; made at commit {', '.join(table.commits)}; " + ", ".join(parts) + f"; {vote_note}."
+    return f"made at commit {', '.join(table.commits)}; " + ", ".join(parts) + f"; {vote_note}."
 
 
 def _frames(table: Table, kind: str) -> str:
@@ -199,9 +213,25 @@ def pseudo_block(same: Table, cross: Table) -> str:
     return "\n".join(lines)
 
 
+def demo_block(demo: Table) -> str:
+    """The committed run of scripts/demo.sh: what its pseudo-labels and adapted models scored."""
+    if len(demo.rooms) != 1 or len(report := next(iter(demo.rooms.values()))) != 1:
+        raise SystemExit(f"readme_table: {DEMO} must hold the report of one demo run")
+    report = report[0]
+    frames, pseudo, adapted = report["frames"], report["pseudo_labels"], report["adapted"]
+    scores = ", ".join(f"{n} {adapted[k]:.2f}" for k, n in zip(ADAPTED, ADAPTED_NAMES, strict=True) if k in adapted)
+    minutes = report["timing_s"]["total"] / 60
+    return (f"The committed run ([docs/results/demo](docs/results/demo/report.md), {settings_line(demo)[:-1]}) "
+            f"scored, in mIoU %, on its {frames['adapt']} adapt frames: "
+            + ", ".join(f"{n} {pseudo[k]:.2f}" for k, n in zip(PSEUDO, PSEUDO_NAMES, strict=True))
+            + f"; and on its {frames['test']} test frames: {scores}. The node graph lost {frames['lost']} of its "
+            f"frames and took {minutes:.0f} min on this project's 2-core CPU.")
+
+
 def blocks() -> dict[str, str]:
     same, cross = load_table(SAME), load_table(CROSS)
     return {
+        "demo": demo_block(load_table(DEMO)),
         "pseudo": pseudo_block(same, cross),
         "rooms": adapted_block(same, "Adapted models, same sequence", PAPER_IR_GI_OVER_MC),
         "cross": adapted_block(cross, "Adapted models, cross sequence"),

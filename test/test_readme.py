@@ -105,3 +105,24 @@ def test_no_figure_outside_the_generated_blocks():
     assert not _prose_figures(README.read_text())
     planted = "Python 3.11, Apache-2.0, `--voxel-size 0.05`\n<!-- a:start -->\n41.76\n<!-- a:end -->\nIR_GI 30.8, +4 %"
     assert _prose_figures(planted) == ["30.8", "4 %"]
+
+
+def test_the_demo_sentence_is_written_from_the_demo_report(readme_table, tmp_path):
+    report = json.loads(_report(0, {"pt": 30.0, "mc": 31.25, "ir_g": 32.0, "ir_i": 32.5, "ir_gi": 33.0}))
+    report["pseudo_labels"] = {"pt": 35.0, "mc": 36.0, "ir_g": 37.0, "ir_i": 38.5}
+    report["frames"].update(adapt=120, test=30, lost=2)
+    report["timing_s"] = {"total": 600.0}
+    # each strategy's training config: the two-set one at half the epochs, which the heading must not show
+    report["provenance"]["config"]["train"] = {"mc": {"epochs": 10, "seed": 0}, "ir_gi": {"epochs": 5, "seed": 0}}
+    run = tmp_path / "demo"
+    run.mkdir()
+    (run / "report.json").write_text(json.dumps(report))
+    body = readme_table.demo_block(readme_table.load_table(run))
+    assert "on its 120 adapt frames: Y\\* 35.00, Y^MC 36.00, Y^IR grid 37.00, Y^IR informed 38.50" in body
+    assert "on its 30 test frames: PT 30.00, MC 31.25, IR_G 32.00, IR_I 32.50, IR_GI 33.00" in body
+    assert "lost 2 of its frames and took 10 min" in body and "made at commit 89abcde" in body
+    assert "10 epochs" in body and "5 epochs" not in body
+    (tmp_path / "demo2").mkdir()
+    (tmp_path / "demo2" / "report.json").write_text(json.dumps(report))
+    with pytest.raises(SystemExit, match="one demo run"):
+        readme_table.demo_block(readme_table.load_table(tmp_path))

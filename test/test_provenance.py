@@ -73,6 +73,11 @@ def test_code_fingerprint_changes_when_a_file_changes(tmp_path):
     assert third not in (first, second)
     (package / "sub" / "notes.txt").write_text("not code")
     assert provenance.code_fingerprint(package) == third
+    # the published tables' plan chooses runs, it computes none: a new plan keeps the runs it names
+    for plan in provenance.PLAN_FILES:
+        (package / plan).parent.mkdir(parents=True, exist_ok=True)
+        (package / plan).write_text("rooms = (300,)\n")
+    assert provenance.code_fingerprint(package) == third
 
 
 def test_same_run_ignores_commit_argv_and_paths_but_not_config_code_or_inputs(tmp_path):

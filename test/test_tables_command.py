@@ -50,17 +50,29 @@ def test_dry_run_prints_every_command_on_the_evaluation_sets_only(capsys):
         assert re.findall(r"-p (\S+)", c) == ["bag_player_node:pause_for_rounds:=true",
                                               "bag_player_node:test_rate:=0.0"]
     tables = [c for c in commands if c.startswith("uda-ros table ")]
-    assert [c.rsplit("/", 1)[1] for c in tables] == ["same_5cm", "same_5cm_confidence", "pseudo_labels_5cm",
-                                                     "cross_5cm", "cross_5cm_confidence"]
-    assert tables[0].count("/report.json") == 0 and tables[0].count("target_seed") == rooms * trains
+    assert [c.rsplit("/", 1)[1] for c in tables] == ["pseudo_labels_5cm", "same_5cm", "cross_5cm",
+                                                     "same_5cm_confidence", "cross_5cm_confidence"]
+    assert tables[1].count("/report.json") == 0 and tables[1].count("target_seed") == rooms * trains
     # no table mixes weighted and unweighted runs; a weighted run's pseudo-labels are the unweighted one's
     assert all(c.count("_5cm_confidence/train_seed") == c.count("target_seed") == rooms * trains
-               and "--sections adapted" in c for c in tables[1::3])
-    assert not any("_confidence" in c for c in tables[::3] + [tables[2]])
-    assert "--sections pseudo_labels" in tables[2] and tables[2].count("train_seed0/") == rooms
+               and "--sections adapted" in c for c in tables[3:])
+    assert not any("_confidence" in c for c in tables[:3])
+    assert "--sections pseudo_labels" in tables[0] and tables[0].count("train_seed0/") == rooms
+    # each table after the last run it reads; every run of the first training seed, buildings included,
+    # before any other seed's, the weighted runs last
+    for table in tables:
+        assert all(commands.index(table) > commands.index(c) for c in adapts if c.split("--out ")[1].split()[0]
+                   in table)
+    seeds_in_order = [int(re.search(r"--seed (\d)", c).group(1)) for c in commands
+                      if c.startswith("uda-ros adapt") and "target_seed" in c]
+    last_first = max(i for i, c in enumerate(commands) if "--seed 0 " in c and "_5cm/" in c or "run_graph.sh" in c)
+    assert seeds_in_order[:2 * rooms] == [0] * 2 * rooms
+    assert all("--seed 0 " not in c or "_confidence/" in c for c in commands[last_first + 1:])
+    assert commands.index(next(c for c in adapts if "--pseudo-weight" in c)) > commands.index(tables[2])
     # one table a building, and their summary (mean ± standard error over the buildings)
-    assert sum("building_table.py" in c for c in commands) == len(seeds.BUILDING_EVAL_SEEDS) + 1
-    assert commands[-1].count("runs/published/building/") == len(seeds.BUILDING_EVAL_SEEDS)
+    building_tables = [c for c in commands if "building_table.py" in c]
+    assert len(building_tables) == len(seeds.BUILDING_EVAL_SEEDS) + 1
+    assert building_tables[-1].count("runs/published/building/") == len(seeds.BUILDING_EVAL_SEEDS)
 
 
 def test_one_table_a_held_lock_and_bad_choices_are_one_line_and_exit_2(tmp_path, capsys):
@@ -68,9 +80,8 @@ def test_one_table_a_held_lock_and_bad_choices_are_one_line_and_exit_2(tmp_path,
     out = capsys.readouterr().out
     assert "same_5cm" not in out and "run_graph.sh" not in out and "cross_5cm" in out
     assert main(["tables", "--tables", "pseudo_labels", "--dry-run"]) == 0
-    out = capsys.readouterr().out  # the pseudo-label table needs no weighted run
-    assert "confidence" not in out and out.count("uda-ros adapt") == len(seeds.TARGET_EVAL_SEEDS) * len(
-        seeds.TRAINING_SEEDS)
+    out = capsys.readouterr().out  # the pseudo-label table needs no weighted run and one training seed
+    assert "confidence" not in out and out.count("uda-ros adapt") == len(seeds.TARGET_EVAL_SEEDS)
     for args, message in ((["--all", "--tables", "same"], "one of them"), ([], "give --all"),
                           (["--tables", "same,rooms"], "unknown rooms")):
         assert main(["tables", *args, "--dry-run"]) == 2

@@ -4,7 +4,8 @@
      "host": "...", "argv": [...], "config": {section: {field: value}}, "inputs": {name: {"path", "sha256"}}}
 
 "code" fingerprints what decides the numbers besides the inputs: the package's .py files, the shipped
-config/uda_ros.yaml and the committed default weights. The commit alone cannot: a dirty tree, or an
+config/uda_ros.yaml and the committed default weights; not the plan of the published tables
+(PLAN_FILES), which chooses which runs are made, so that a change of plan keeps the runs it still names. The commit alone cannot: a dirty tree, or an
 install outside a git checkout, has code no commit names. Two runs are the same experiment
 (`same_run`) when code, config and inputs agree; commit, argv and host may differ (the same command in
 another checkout, or a rerun after a documentation commit).
@@ -27,6 +28,9 @@ from pathlib import Path
 from typing import Any
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
+#: The published tables' plan and the command that runs it (package-relative): which runs, in what order,
+#: never what a run computes.
+PLAN_FILES = ("eval/published.py", "cli/tables.py")
 #: Packages whose versions decide the numbers.
 VERSIONED = ("uda_ros", "torch", "torchvision", "open3d")
 #: What `same_run` compares; the rest (commit, dirty, versions, host, argv) is recorded, not compared.
@@ -88,8 +92,9 @@ def tree_fingerprint(paths: Iterable[Path], base: Path) -> str:
 
 
 def code_files(package_dir: Path = PACKAGE_DIR) -> list[Path]:
-    """The package's .py files, the shipped node-graph config and the committed default weights."""
-    files = [p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts]
+    """The package's .py files but PLAN_FILES, the shipped node-graph config and the committed default weights."""
+    plan = {package_dir / f for f in PLAN_FILES}
+    files = [p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts and p not in plan]
     files += [p for p in (package_dir / "models" / "weights").glob("*.pt")]
     shipped = package_dir.parent / "config" / "uda_ros.yaml"
     if shipped.is_file():

@@ -6,7 +6,8 @@ walk), never a method setting but the two the room tables compare (IR_3D, opt-in
 weighting, off by default). A step that is up to date is kept: `uda-ros sim --keep-current` keeps a
 bag, `uda-ros adapt --keep-current` a run whose provenance records this code, configuration and inputs
 (eval/provenance.py), and a graph run is kept on the same rule (graph_current), so an interrupted
-invocation continues where it stopped and a change of code reruns what it changes.
+invocation continues where it stopped and a change of code reruns what it changes. This module and
+cli/tables.py are not in the code fingerprint (provenance.PLAN_FILES): a new plan keeps the runs it names.
 
 The room tables show the paper's five strategies and IR_3D side by side (one `uda-ros adapt` a room and
 training seed), and MC, IR_GI and IR_3D again with confidence weighting (`--pseudo-weight confidence`),
@@ -114,14 +115,32 @@ class Plan:
     buildings: BuildingTables = field(default_factory=BuildingTables)
 
     def steps(self, paths: Paths, tables: Sequence[str] = TABLES) -> list[Step]:
+        """Every run of the first training seed (rooms of both protocols, then the buildings) before the other
+        seeds, and the weighted runs last: an evaluation cut short, or stopped by a failing step, already
+        holds every table's rooms and buildings at one seed. Each table follows the last run it reads."""
+        r, wanted = self.rooms, set(tables)
+        first, later = r.train_seeds[0], r.train_seeds[1:]
+        rooms = {protocol: self._room_steps(protocol, paths) for protocol in ("same", "cross")
+                 if protocol in wanted or (protocol == "same" and "pseudo_labels" in wanted)}
         steps: list[Step] = []
-        if {"same", "pseudo_labels"} & set(tables):
-            steps += self._room_steps("same", paths, pseudo="pseudo_labels" in tables, table="same" in tables)
-        if "cross" in tables:
-            steps += self._room_steps("cross", paths, pseudo=False, table=True)
-        if "building" in tables:
+        for protocol, (bags, runs, _) in rooms.items():
+            steps += [step for room, bag in enumerate(bags) for step in (bag, runs[self._name(protocol), first][room])]
+        if "pseudo_labels" in wanted:
+            steps.append(rooms["same"][2]["pseudo_labels"])
+        if "building" in wanted:
             steps += self._building_steps(paths)
+        for weighted in (False, True):
+            for protocol, (_, runs, tables_of) in rooms.items():
+                if protocol not in wanted:
+                    continue
+                name = self._name(protocol, weighted)
+                seeds = r.weighted_seeds if weighted else later
+                steps += [step for sd in seeds for step in runs[name, sd]]
+                steps.append(tables_of[name])
         return steps
+
+    def _name(self, protocol: str, weighted: bool = False) -> str:
+        return f"{protocol}_{round(self.rooms.voxel_size * 100)}cm" + (f"_{self.rooms.weighting}" * weighted)
 
     def summary(self, tables: Sequence[str] = TABLES) -> list[str]:
         """What the room tables hold and what their runs cost, for `--dry-run` (empty without a room table)."""
@@ -138,51 +157,55 @@ class Plan:
                       "strategies alone"]
         return lines
 
-    def _room_steps(self, protocol: str, paths: Paths, *, pseudo: bool, table: bool) -> list[Step]:
+    def _room_steps(self, protocol: str, paths: Paths
+                    ) -> tuple[list[Step], dict[tuple[str, int], list[Step]], dict[str, Step]]:
+        """A protocol's bag steps (one a room), its runs by (table, training seed), one a room, and its tables
+        by name: the unweighted, the weighted (`weighting`, runs of their own) and, of the same-sequence
+        protocol, the pseudo-labels."""
         r = self.rooms
-        name = f"{protocol}_{round(r.voxel_size * 100)}cm"
-        # (table, training seeds, strategies, extra adapt options): the weighted runs only for their table.
+        name = self._name(protocol)
+        # (table, training seeds, strategies, extra adapt options)
         variants = [(name, r.train_seeds, r.strategies, ())]
-        if table and r.weighted_seeds:
-            variants.append((f"{name}_{r.weighting}", r.weighted_seeds, r.weighted_strategies,
+        if r.weighted_seeds:
+            variants.append((self._name(protocol, True), r.weighted_seeds, r.weighted_strategies,
                              ("--pseudo-weight", r.weighting)))
-        steps: list[Step] = []
-        runs: dict[str, dict[int, list[Path]]] = {v[0]: {sd: [] for sd in v[1]} for v in variants}
+        bags: list[Step] = []
+        runs: dict[tuple[str, int], list[Step]] = {(v[0], sd): [] for v in variants for sd in v[1]}
         for room in r.rooms:
             if protocol == "same":
                 bag = paths.bags / f"target_seed{room}"
-                steps.append(Step(f"room {room}: bag", ("uda-ros", "sim", "--domain", "target", "--seed", str(room),
-                                                        "--frames", str(r.same_frames), "--out", str(bag),
-                                                        "--keep-current"), "sim"))
+                bags.append(Step(f"room {room}: bag", ("uda-ros", "sim", "--domain", "target", "--seed", str(room),
+                                                       "--frames", str(r.same_frames), "--out", str(bag),
+                                                       "--keep-current"), "sim"))
                 adapt_in = (str(bag),)
             else:
-                bags = paths.bags / "cross" / f"target_seed{room}"
-                steps.append(Step(f"room {room}: walks", ("uda-ros", "sim", "--domain", "target", "--seed", str(room),
-                                                          "--frames", str(r.cross_frames), "--sequences", "2",
-                                                          "--out", str(bags), "--keep-current"), "sim"))
-                adapt_in = (str(bags / "seq0"), "--test-bag", str(bags / "seq1"))
+                walks = paths.bags / "cross" / f"target_seed{room}"
+                bags.append(Step(f"room {room}: walks", ("uda-ros", "sim", "--domain", "target", "--seed", str(room),
+                                                         "--frames", str(r.cross_frames), "--sequences", "2",
+                                                         "--out", str(walks), "--keep-current"), "sim"))
+                adapt_in = (str(walks / "seq0"), "--test-bag", str(walks / "seq1"))
             for variant, seeds, strategies, extra in variants:
                 for sd in seeds:
                     run = paths.runs / variant / f"train_seed{sd}" / f"target_seed{room}"
-                    runs[variant][sd].append(run)
-                    steps.append(Step(f"{variant}, room {room}, training seed {sd}",
-                                      ("uda-ros", "adapt", *adapt_in, "--voxel-size", f"{r.voxel_size:g}",
-                                       "--seed", str(sd), "--strategies", ",".join(strategies), *extra,
-                                       "--out", str(run), "--keep-current"),
-                                      "adapt", run))
-        if table:
-            for variant, seeds, _, extra in variants:
-                every = [str(run) for sd in seeds for run in runs[variant][sd]]
-                # A weighted run's pseudo-labels are the unweighted run's: its table shows the adapted models.
-                sections = ("--sections", "adapted") if extra else ()
-                steps.append(Step(f"table {variant}", ("uda-ros", "table", *every, *sections,
-                                                       "--out", str(paths.out / variant)), "table"))
-        if pseudo:
-            first = [str(run) for run in runs[name][r.train_seeds[0]]]
-            steps.append(Step(f"table pseudo_labels_{name.split('_')[1]}",
-                              ("uda-ros", "table", *first, "--sections", "pseudo_labels",
-                               "--out", str(paths.out / f"pseudo_labels_{name.split('_')[1]}")), "table"))
-        return steps
+                    runs[variant, sd].append(Step(f"{variant}, room {room}, training seed {sd}",
+                                                  ("uda-ros", "adapt", *adapt_in, "--voxel-size", f"{r.voxel_size:g}",
+                                                   "--seed", str(sd), "--strategies", ",".join(strategies), *extra,
+                                                   "--out", str(run), "--keep-current"),
+                                                  "adapt", run))
+        tables = {}
+        for variant, seeds, _, extra in variants:
+            every = [str(step.run) for sd in seeds for step in runs[variant, sd]]
+            # A weighted run's pseudo-labels are the unweighted run's: its table shows the adapted models.
+            sections = ("--sections", "adapted") if extra else ()
+            tables[variant] = Step(f"table {variant}", ("uda-ros", "table", *every, *sections,
+                                                        "--out", str(paths.out / variant)), "table")
+        if protocol == "same":
+            first = [str(step.run) for step in runs[name, r.train_seeds[0]]]
+            pseudo = f"pseudo_labels_{name.split('_')[1]}"
+            tables["pseudo_labels"] = Step(f"table {pseudo}", ("uda-ros", "table", *first, "--sections",
+                                                               "pseudo_labels", "--out", str(paths.out / pseudo)),
+                                           "table")
+        return bags, runs, tables
 
     def _building_steps(self, paths: Paths) -> list[Step]:
         b = self.buildings

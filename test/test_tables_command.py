@@ -131,3 +131,16 @@ def test_steps_run_in_order_and_a_second_invocation_keeps_the_runs(tmp_path, mon
     assert main(["tables", "--tables", "same"]) == 0
     assert "its report records this code, configuration and inputs" in capfd.readouterr().out
     assert (run / "report.json").stat().st_mtime_ns == written
+
+
+def test_a_failing_step_is_named_and_the_steps_after_it_still_run(tmp_path, monkeypatch, capfd):
+    from uda_ros.eval import published
+
+    done = tmp_path / "done"
+    plan = [Step("broken", ("python", "-c", "raise SystemExit(3)"), "adapt", tmp_path / "a"),
+            Step("after it", ("python", "-c", f"open({str(done)!r}, 'w')"), "table")]
+    monkeypatch.setattr(published.Plan, "steps", lambda self, paths, tables: plan)
+    assert main(["tables", "--tables", "same"]) == 1
+    err = capfd.readouterr().err.strip().splitlines()
+    assert done.exists()
+    assert "step 1 (broken) exited 3" in err[0] and err[-1].endswith("1 of 2 steps failed: 1 (broken)")

@@ -65,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
         except OSError:
             raise InputError(f"--lock {args.lock}: held by another `uda-ros tables`; not started") from None
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH"))))}
+    # A failing step stops only what needs it (a table reading its run fails in turn): the other runs of a
+    # two-day evaluation go on.
+    failed: list[str] = []
     for i, step in enumerate(steps, 1):
         if step.kind == "graph":
             if graph_current(step):
@@ -76,9 +79,14 @@ def run(args: argparse.Namespace) -> int:
         done = subprocess.run(_command(step.argv), env=env)
         if done.returncode != 0:
             print(f"uda-ros tables: error: step {i} ({step.label}) exited {done.returncode}: {shlex.join(step.argv)}",
-                  file=sys.stderr)
-            return 1
+                  file=sys.stderr, flush=True)
+            failed.append(f"{i} ({step.label})")
+            continue
         if step.kind == "graph":
             (step.run / GRAPH_COMMAND).write_text(json.dumps(list(step.argv)) + "\n")
+    if failed:
+        print(f"uda-ros tables: error: {len(failed)} of {len(steps)} steps failed: {', '.join(failed)}",
+              file=sys.stderr)
+        return 1
     print(f"[tables] done: {args.out}", flush=True)
     return 0

@@ -126,3 +126,13 @@ def test_the_demo_sentence_is_written_from_the_demo_report(readme_table, tmp_pat
     (tmp_path / "demo2" / "report.json").write_text(json.dumps(report))
     with pytest.raises(SystemExit, match="one demo run"):
         readme_table.demo_block(readme_table.load_table(tmp_path))
+
+
+def test_the_demo_and_every_published_run_share_one_code_fingerprint_of_a_clean_tree():
+    """What the README shows was made by one state of the code (docs/results/evaluation/README.md)."""
+    reports = [ROOT / "docs" / "results" / "demo" / "report.json",
+               *sorted((ROOT / "docs" / "results" / "evaluation").glob("**/report.json"))]
+    provenance = {str(p.relative_to(ROOT)): json.loads(p.read_text())["provenance"] for p in reports}
+    assert len(provenance) > 1
+    assert len({p["code"] for p in provenance.values()}) == 1, {k: p["code"][:12] for k, p in provenance.items()}
+    assert not [k for k, p in provenance.items() if p["dirty"]]

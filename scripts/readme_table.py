@@ -215,9 +215,9 @@ def pseudo_block(same: Table, cross: Table) -> str:
 
 def demo_block(demo: Table) -> str:
     """The committed run of scripts/demo.sh: what its pseudo-labels and adapted models scored."""
-    if len(demo.rooms) != 1 or len(report := next(iter(demo.rooms.values()))) != 1:
+    if len(demo.rooms) != 1 or len(runs := next(iter(demo.rooms.values()))) != 1:
         raise SystemExit(f"readme_table: {DEMO} must hold the report of one demo run")
-    report = report[0]
+    report = runs[0]
     frames, pseudo, adapted = report["frames"], report["pseudo_labels"], report["adapted"]
     scores = ", ".join(f"{n} {adapted[k]:.2f}" for k, n in zip(ADAPTED, ADAPTED_NAMES, strict=True) if k in adapted)
     minutes = report["timing_s"]["total"] / 60

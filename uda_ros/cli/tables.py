@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--lock {args.lock}: held by another `uda-ros tables`; not started") from None
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH"))))}
     # A failing step stops only what needs it (a table reading its run fails in turn): the other runs of a
-    # two-day evaluation go on.
+    # days-long evaluation go on.
     failed: list[str] = []
     for i, step in enumerate(steps, 1):
         if step.kind == "graph":

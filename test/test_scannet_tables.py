@@ -116,16 +116,18 @@ def test_no_scene_or_a_bad_flag_is_one_line_and_exit_2(tmp_path):
 
 
 @pytest.mark.slow
-def test_all_strategies_both_voxel_sizes_and_what_makes_a_run_stale(tmp_path):
+def test_both_voxel_sizes_what_makes_a_run_stale_and_every_strategy(tmp_path):
+    # Staleness is a matter of inputs and settings, not of which strategies train: PT and MC keep the eight
+    # runs that check it short, and the one run at the default strategies checks those reach the report.
     data, out = download(tmp_path / "scannet", FRAMES), tmp_path / "out"
-    args = [*common(data, out), "--voxels", "0.05 0.03", "--epochs", "1"]
+    args = [*common(data, out), "--voxels", "0.05 0.03", "--epochs", "1", "--adapt-args", "--strategies pt,mc"]
     first = run_script(*args, timeout=3000)
     assert first.returncode == 0, first.stderr[-3000:]
     for name, rows in [("same_5cm", 2), ("same_3cm", 2), ("cross_5cm", 1), ("cross_3cm", 1)]:
         assert len(table_rows(out / name / "table.md")) == rows
         for run in (out / name).glob("scene*_00"):
             report = json.loads((run / "report.json").read_text())
-            assert list(report["adapted"]) == list(STRATEGIES)
+            assert list(report["adapted"]) == ["pt", "mc"]
             assert report["config"]["voxel_size"] == (0.05 if name.endswith("5cm") else 0.03)
     reports = {p: p.stat().st_mtime_ns for p in out.glob("*/*/report.json")}
 
@@ -140,7 +142,8 @@ def test_all_strategies_both_voxel_sizes_and_what_makes_a_run_stale(tmp_path):
     assert changed == {"same_5cm/scene0001_00", "same_3cm/scene0001_00"}
     assert again.stdout.count("kept: converted before from the same sources") == 2
 
-    # Other settings than a kept run's: run again.
-    third = run_script(*args[:-2], "--epochs", "2", "--protocols", "cross", "--voxels", "0.05", timeout=3000)
+    # Other settings than a kept run's (the default strategies, two epochs): run again.
+    third = run_script(*common(data, out), "--epochs", "2", "--protocols", "cross", "--voxels", "0.05", timeout=3000)
     assert third.returncode == 0, third.stderr[-3000:]
-    assert json.loads((out / "cross_5cm" / "scene0000_00" / "report.json").read_text())["config"]["epochs"] == 2
+    report = json.loads((out / "cross_5cm" / "scene0000_00" / "report.json").read_text())
+    assert list(report["adapted"]) == list(STRATEGIES) and report["config"]["epochs"] == 2

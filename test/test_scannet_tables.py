@@ -117,8 +117,8 @@ def test_no_scene_or_a_bad_flag_is_one_line_and_exit_2(tmp_path):
 
 @pytest.mark.slow
 def test_both_voxel_sizes_what_makes_a_run_stale_and_every_strategy(tmp_path):
-    # Staleness is a matter of inputs and settings, not of which strategies train: PT and MC keep the eight
-    # runs that check it short, and the one run at the default strategies checks those reach the report.
+    # Staleness is a matter of inputs and settings, not of which strategies train: PT and MC keep the runs
+    # that check it short, and the last run, at the default strategies, checks those reach the report.
     data, out = download(tmp_path / "scannet", FRAMES), tmp_path / "out"
     args = [*common(data, out), "--voxels", "0.05 0.03", "--epochs", "1", "--adapt-args", "--strategies pt,mc"]
     first = run_script(*args, timeout=3000)
@@ -142,8 +142,10 @@ def test_both_voxel_sizes_what_makes_a_run_stale_and_every_strategy(tmp_path):
     assert changed == {"same_5cm/scene0001_00", "same_3cm/scene0001_00"}
     assert again.stdout.count("kept: converted before from the same sources") == 2
 
-    # Other settings than a kept run's (the default strategies, two epochs): run again.
-    third = run_script(*common(data, out), "--epochs", "2", "--protocols", "cross", "--voxels", "0.05", timeout=3000)
-    assert third.returncode == 0, third.stderr[-3000:]
-    report = json.loads((out / "cross_5cm" / "scene0000_00" / "report.json").read_text())
-    assert list(report["adapted"]) == list(STRATEGIES) and report["config"]["epochs"] == 2
+    # Other settings than a kept run's, one at a time: two epochs, then the default strategies. Each runs again.
+    cross = ["--protocols", "cross", "--voxels", "0.05", "--epochs", "2"]
+    for extra, strategies in ((["--adapt-args", "--strategies pt,mc"], ["pt", "mc"]), ([], list(STRATEGIES))):
+        rerun = run_script(*common(data, out), *cross, *extra, timeout=3000)
+        assert rerun.returncode == 0, rerun.stderr[-3000:]
+        report = json.loads((out / "cross_5cm" / "scene0000_00" / "report.json").read_text())
+        assert list(report["adapted"]) == strategies and report["config"]["epochs"] == 2

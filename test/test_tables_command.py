@@ -7,7 +7,7 @@ import json
 import re
 
 from uda_ros.cli.main import main
-from uda_ros.eval.published import GRAPH_COMMAND, Step, graph_current
+from uda_ros.eval.published import GRAPH_COMMAND, MADE_AGAIN, SAME, Step, graph_current, inputs_state, kept_on_bags_made_again
 from uda_ros.sim import seeds
 
 
@@ -111,7 +111,58 @@ def test_a_graph_run_is_current_for_this_code_these_bags_and_this_command(tmp_pa
     assert graph_current(step)
     assert not graph_current(Step("graph", (*step.argv, "--replay", "0"), "graph", run))
     (bag / "metadata.yaml").write_text("another walk")
-    assert not graph_current(step)
+    assert not graph_current(step)  # not the simulator's bag: another walk
+    _simulated(bag, frames=10)
+    assert not graph_current(step)  # the report does not say how many frames it saw
+    report = json.loads((run / "report.json").read_text())
+    (run / "report.json").write_text(json.dumps({**report, "frames": {"adapt": 3, "test": 2, "integrated": 8}}))
+    assert graph_current(step)  # a simulated walk made again
+
+
+def _simulated(bag, *, frames):
+    """bag gets the sim.json of a `uda-ros sim` bag of `frames` frames."""
+    (bag / "sim.json").write_text(json.dumps({"sim_version": 2, "config": {"seed": 1, "frames": frames}}))
+
+
+def test_an_adapt_run_is_kept_when_only_its_simulated_bags_were_made_again_for_this_code_and_command(tmp_path):
+    from uda_ros.eval.provenance import code_fingerprint, input_fingerprint
+
+    bag, model, run = tmp_path / "seq0", tmp_path / "model.pt", tmp_path / "run"
+    bag.mkdir()
+    run.mkdir()
+    (bag / "metadata.yaml").write_text("walk")
+    model.write_bytes(b"weights")
+    step = Step("run", ("uda-ros", "adapt", str(bag), "--out", str(run), "--keep-current"), "adapt", run)
+
+    def record(**changes):
+        _simulated(bag, frames=10)
+        prov = {"code": code_fingerprint(), "argv": ["/x/uda_ros/cli/main.py", *step.argv[1:]],
+                "inputs": {"bag": {"path": str(bag), "sha256": input_fingerprint(bag)},
+                           "model": {"path": str(model), "sha256": input_fingerprint(model)}}, **changes}
+        report = {"adapted": {"pt": 1.0}, "frames": {"adapt": 8, "test": 2, "integrated": 8}, "provenance": prov}
+        (run / "report.json").write_text(json.dumps(report))
+        return report
+
+    assert inputs_state(record()) == SAME
+    assert not kept_on_bags_made_again(step)  # unchanged inputs: `uda-ros adapt --keep-current` decides
+    (bag / "metadata.yaml").write_text("walk, rendered again on another machine")
+    assert inputs_state(json.loads((run / "report.json").read_text())) == MADE_AGAIN
+    assert kept_on_bags_made_again(step)
+    assert not kept_on_bags_made_again(Step("run", (*step.argv, "--seed", "1"), "adapt", run))  # another command
+    record(code="0" * 64)
+    assert not kept_on_bags_made_again(step)  # another code
+    record()
+    (bag / "metadata.yaml").write_text("walk, rendered a third time")
+    _simulated(bag, frames=12)
+    assert inputs_state(json.loads((run / "report.json").read_text())) is None  # a longer walk now
+    assert not kept_on_bags_made_again(step)
+    record()
+    model.write_bytes(b"other weights")
+    assert not kept_on_bags_made_again(step)  # a model is not made again
+    record()
+    (bag / "metadata.yaml").write_text("a recorded walk")
+    (bag / "sim.json").unlink()
+    assert not kept_on_bags_made_again(step)  # not the simulator's
 
 
 def test_steps_run_in_order_and_a_second_invocation_keeps_the_runs(tmp_path, monkeypatch, capfd):
@@ -130,6 +181,13 @@ def test_steps_run_in_order_and_a_second_invocation_keeps_the_runs(tmp_path, mon
     written = (run / "report.json").stat().st_mtime_ns
     assert main(["tables", "--tables", "same"]) == 0
     assert "its report records this code, configuration and inputs" in capfd.readouterr().out
+    assert (run / "report.json").stat().st_mtime_ns == written
+    # The bag made again elsewhere (other bytes, same simulator command): the run is still kept.
+    with open(bag / "metadata.yaml", "a") as f:
+        f.write("# rendered on another machine\n")
+    monkeypatch.setattr(published.Plan, "steps", lambda self, paths, tables: plan[1:])
+    assert main(["tables", "--tables", "same"]) == 0
+    assert "[tables] 1/1 run: kept" in capfd.readouterr().out
     assert (run / "report.json").stat().st_mtime_ns == written
 
 

@@ -39,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
     import shutil
 
     from uda_ros.errors import InputError
-    from uda_ros.eval.published import GRAPH_COMMAND, TABLES, Paths, Plan, graph_current
+    from uda_ros.eval.published import (GRAPH_COMMAND, TABLES, Paths, Plan, graph_current,
+                                        kept_on_bags_made_again)
     from uda_ros.io import outputs
 
     if args.all == bool(args.tables):
@@ -75,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
                 continue
             if outputs.is_run(step.run):  # run_graph.sh starts only in a new directory
                 shutil.rmtree(step.run)
+        elif kept_on_bags_made_again(step):
+            print(f"[tables] {i}/{len(steps)} {step.label}: kept {step.run} (this code and command; its simulated "
+                  "bags were made again)", flush=True)
+            continue
         print(f"[tables] {i}/{len(steps)} {step.label}", flush=True)
         done = subprocess.run(_command(step.argv), env=env)
         if done.returncode != 0:

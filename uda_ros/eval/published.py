@@ -9,6 +9,12 @@ bag, `uda-ros adapt --keep-current` a run whose provenance records this code, co
 invocation continues where it stopped and a change of code reruns what it changes. This module and
 cli/tables.py are not in the code fingerprint (provenance.PLAN_FILES): a new plan keeps the runs it names.
 
+A simulated bag made again by this same code from the same command is the same input even when its bytes
+differ: the simulator renders in floating point, and on another machine the last bits of its images change
+(room 300's bag, made again on a fresh machine, moved one per-class IoU of its PT pass by 0.01 and no mIoU).
+So a run whose report records this code and this command is kept although its simulated bags' bytes changed
+(inputs_state), as long as it integrated and tested as many frames as those bags hold now.
+
 The room tables show the paper's five strategies and IR_3D side by side (one `uda-ros adapt` a room and
 training seed), and MC, IR_GI and IR_3D again with confidence weighting (`--pseudo-weight confidence`),
 every training seed, in runs and tables of their own (`same_5cm_confidence`, `cross_5cm_confidence`), so
@@ -237,20 +243,73 @@ class Plan:
         return steps
 
 
-def graph_current(step: Step) -> bool:
-    """A graph run is kept when its report's provenance records this code and the fingerprints of the inputs
-    (bags, model) as they are now, and it was made by this same command (GRAPH_COMMAND beside it)."""
-    from uda_ros.eval.provenance import code_fingerprint, input_fingerprint
+#: The inputs of a run's provenance that are bags (both `uda-ros adapt` and the node graph's trainer name them so).
+BAG_INPUTS = ("bag", "test_bag")
+#: inputs_state: every input's bytes are those recorded; only simulated bags differ, made again (module doc).
+SAME, MADE_AGAIN = "same", "made again"
 
+
+def _report(path: Path) -> dict | None:
     try:
-        report = json.loads((step.run / "report.json").read_text())
+        report = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return report if isinstance(report, dict) else None
+
+
+def inputs_state(report: dict) -> str | None:
+    """SAME when the inputs a report's provenance records (bags, model) have those bytes now; MADE_AGAIN when
+    only simulated bags (sim.json beside their metadata) differ and the report's frames, integrated and
+    tested, are as many as those bags hold now; None otherwise (a bag that is not the simulator's never
+    counts as made again)."""
+    from uda_ros.eval.provenance import input_fingerprint
+    from uda_ros.sim.generate import PROVENANCE_FILE
+
+    prov = report.get("provenance")
+    inputs = prov.get("inputs") if isinstance(prov, dict) else None
+    if not isinstance(inputs, dict) or "bag" not in inputs or not all(isinstance(v, dict) for v in inputs.values()):
+        return None
+    changed = {k for k, v in inputs.items() if v.get("sha256") != input_fingerprint(v.get("path", ""))}
+    if not changed:
+        return SAME
+    if not changed <= set(BAG_INPUTS):
+        return None
+    sims = [_report(Path(inputs[k].get("path", "")) / PROVENANCE_FILE) for k in BAG_INPUTS if k in inputs]
+    frames = report.get("frames")
+    try:
+        held = sum(int(sim["config"]["frames"]) for sim in sims)
+        seen = int(frames["integrated"]) + int(frames["test"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return MADE_AGAIN if held == seen else None
+
+
+def _same_code(report: dict) -> bool:
+    from uda_ros.eval.provenance import code_fingerprint
+
+    prov = report.get("provenance")
+    return isinstance(prov, dict) and prov.get("code") == code_fingerprint()
+
+
+def graph_current(step: Step) -> bool:
+    """A graph run is kept when its report's provenance records this code and its inputs (bags, model) as they
+    are now or made again (inputs_state), and it was made by this same command (GRAPH_COMMAND beside it)."""
+    try:
         command = json.loads((step.run / GRAPH_COMMAND).read_text())
     except (OSError, ValueError):
         return False
-    prov = report.get("provenance") if isinstance(report, dict) else None
-    if not isinstance(prov, dict) or command != list(step.argv) or prov.get("code") != code_fingerprint():
+    report = _report(step.run / "report.json")
+    return (report is not None and command == list(step.argv) and _same_code(report)
+            and inputs_state(report) is not None)
+
+
+def kept_on_bags_made_again(step: Step) -> bool:
+    """An adapt run is kept by the plan when its report records this code and this same `uda-ros adapt`
+    command, and its simulated bags were made again (inputs_state MADE_AGAIN). Runs whose inputs are unchanged
+    are left to `uda-ros adapt --keep-current`, which also compares the resolved configuration."""
+    report = _report(step.run / "report.json") if step.kind == "adapt" and step.run is not None else None
+    if report is None or not _same_code(report):
         return False
-    inputs = prov.get("inputs")
-    return (isinstance(inputs, dict) and "bag" in inputs
-            and all(isinstance(v, dict) and v.get("sha256") == input_fingerprint(v.get("path", ""))
-                    for v in inputs.values()))
+    argv = report["provenance"].get("argv")
+    return (isinstance(argv, list) and argv[1:] == list(step.argv[1:])
+            and inputs_state(report) == MADE_AGAIN)

@@ -165,6 +165,24 @@ def test_an_adapt_run_is_kept_when_only_its_simulated_bags_were_made_again_for_t
     assert not kept_on_bags_made_again(step)  # not the simulator's
 
 
+def test_with_a_test_walk_every_test_frame_counts_and_the_walk_bounds_what_was_integrated(tmp_path):
+    from uda_ros.eval.provenance import input_fingerprint
+
+    walk, test = tmp_path / "seq0", tmp_path / "seq1"
+    for bag, frames in ((walk, 10), (test, 6)):
+        bag.mkdir()
+        _simulated(bag, frames=frames)
+    inputs = {"bag": {"path": str(walk), "sha256": "0" * 64}, "test_bag": {"path": str(test),
+                                                                        "sha256": input_fingerprint(test)}}
+
+    def state(integrated, tested):
+        return inputs_state({"frames": {"integrated": integrated, "test": tested}, "provenance": {"inputs": inputs}})
+
+    assert state(9, 6) == MADE_AGAIN  # the node graph skipped a frame while it mapped
+    assert state(10, 6) == MADE_AGAIN
+    assert state(11, 6) is None and state(9, 5) is None  # another walk's length
+
+
 def test_steps_run_in_order_and_a_second_invocation_keeps_the_runs(tmp_path, monkeypatch, capfd):
     from uda_ros.constants import TOPIC_SEMANTIC_GT
     from uda_ros.eval import published

@@ -13,7 +13,8 @@ A simulated bag made again by this same code from the same command is the same i
 differ: the simulator renders in floating point, and on another machine the last bits of its images change
 (room 300's bag, made again on a fresh machine, moved one per-class IoU of its PT pass by 0.01 and no mIoU).
 So a run whose report records this code and this command is kept although its simulated bags' bytes changed
-(inputs_state), as long as it integrated and tested as many frames as those bags hold now.
+(inputs_state), as long as its frames agree with the bags' lengths now (a plan that changes a walk's length
+reruns its runs).
 
 The room tables show the paper's five strategies and IR_3D side by side (one `uda-ros adapt` a room and
 training seed), and MC, IR_GI and IR_3D again with confidence weighting (`--pseudo-weight confidence`),
@@ -259,9 +260,10 @@ def _report(path: Path) -> dict | None:
 
 def inputs_state(report: dict) -> str | None:
     """SAME when the inputs a report's provenance records (bags, model) have those bytes now; MADE_AGAIN when
-    only simulated bags (sim.json beside their metadata) differ and the report's frames, integrated and
-    tested, are as many as those bags hold now; None otherwise (a bag that is not the simulator's never
-    counts as made again)."""
+    only simulated bags (sim.json beside their metadata) differ and the report's frames agree with their
+    lengths now: with a test walk, it tested every frame of it and integrated no more than the walk holds
+    (the node graph may skip frames while it maps); without one, integrated and tested frames add up to the
+    walk. None otherwise (a bag that is not the simulator's never counts as made again)."""
     from uda_ros.eval.provenance import input_fingerprint
     from uda_ros.sim.generate import PROVENANCE_FILE
 
@@ -274,14 +276,18 @@ def inputs_state(report: dict) -> str | None:
         return SAME
     if not changed <= set(BAG_INPUTS):
         return None
-    sims = [_report(Path(inputs[k].get("path", "")) / PROVENANCE_FILE) for k in BAG_INPUTS if k in inputs]
+    sims = {k: _report(Path(inputs[k].get("path", "")) / PROVENANCE_FILE) for k in BAG_INPUTS if k in inputs}
     frames = report.get("frames")
     try:
-        held = sum(int(sim["config"]["frames"]) for sim in sims)
-        seen = int(frames["integrated"]) + int(frames["test"])
+        held = {k: int(sim["config"]["frames"]) for k, sim in sims.items()}
+        integrated, tested = int(frames["integrated"]), int(frames["test"])
     except (KeyError, TypeError, ValueError):
         return None
-    return MADE_AGAIN if held == seen else None
+    if "test_bag" in held:
+        agree = tested == held["test_bag"] and integrated <= held["bag"]
+    else:
+        agree = integrated + tested == held["bag"]
+    return MADE_AGAIN if agree else None
 
 
 def _same_code(report: dict) -> bool:

@@ -11,10 +11,10 @@ cli/tables.py are not in the code fingerprint (provenance.PLAN_FILES): a new pla
 
 A simulated bag made again by this same code from the same command is the same input even when its bytes
 differ: the simulator renders in floating point, and on another machine the last bits of its images change
-(room 300's bag, made again on a fresh machine, moved one per-class IoU of its PT pass by 0.01 and no mIoU).
-So a run whose report records this code and this command is kept although its simulated bags' bytes changed
-(inputs_state), as long as its frames agree with the bags' lengths now (a plan that changes a walk's length
-reruns its runs).
+(room 300's bag, made again on a fresh machine, moved two per-class IoUs of its PT pass, one of Y* and one of
+PT, by 0.01 and no mIoU). So a run whose report records this code and this command is kept although its
+simulated bags' bytes changed (inputs_state), as long as its frames agree with the bags' lengths now (a plan
+that changes a walk's length reruns its runs).
 
 The room tables show the paper's five strategies and IR_3D side by side (one `uda-ros adapt` a room and
 training seed), and MC, IR_GI and IR_3D again with confidence weighting (`--pseudo-weight confidence`),

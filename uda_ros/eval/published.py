@@ -265,7 +265,7 @@ def inputs_state(report: dict) -> str | None:
     (the node graph may skip frames while it maps); without one, integrated and tested frames add up to the
     walk. None otherwise (a bag that is not the simulator's never counts as made again)."""
     from uda_ros.eval.provenance import input_fingerprint
-    from uda_ros.sim.generate import PROVENANCE_FILE
+    from uda_ros.io.outputs import SIM_PROVENANCE
 
     prov = report.get("provenance")
     inputs = prov.get("inputs") if isinstance(prov, dict) else None
@@ -276,7 +276,7 @@ def inputs_state(report: dict) -> str | None:
         return SAME
     if not changed <= set(BAG_INPUTS):
         return None
-    sims = {k: _report(Path(inputs[k].get("path", "")) / PROVENANCE_FILE) for k in BAG_INPUTS if k in inputs}
+    sims = {k: _report(Path(inputs[k].get("path", "")) / SIM_PROVENANCE) for k in BAG_INPUTS if k in inputs}
     frames = report.get("frames")
     try:
         held = {k: int(sim["config"]["frames"]) for k, sim in sims.items()}

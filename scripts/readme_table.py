@@ -92,6 +92,11 @@ def _method_config(report: dict, provenance: dict) -> dict:
     return {k: v for k, v in cfg.items() if k not in PER_RUN}
 
 
+def _commit(prov: dict) -> str:
+    """A report's commit as a block's heading names it."""
+    return prov["commit"][:7] + ("+dirty" if prov.get("dirty") else "")
+
+
 def load_table(table_dir: Path) -> Table:
     """The runs of a table directory (eval/table.py's loader: checked reports, one a room and training seed),
     with the commit and configuration they were made with."""
@@ -109,7 +114,7 @@ def load_table(table_dir: Path) -> Table:
             raise SystemExit(f"readme_table: {path} has no provenance and {sidecar} no commit")
         if run.seeds == (None,):
             raise SystemExit(f"readme_table: {path} records no training seed (config.seed)")
-        commits.add(prov["commit"][:7] + ("+dirty" if prov.get("dirty") else ""))
+        commits.add(_commit(prov))
         seeds.update(run.seeds)
         cfg = _method_config(report, prov)
         configs[json.dumps(cfg, sort_keys=True, default=str)] = path
@@ -290,8 +295,7 @@ def building_block(buildings: dict[str, dict[str, dict]], rounds_every: int) -> 
     """Each run's mIoU on the second walk after the last round and, for the node graph, on the source-domain
     frames: mean ± standard error over the buildings."""
     continual = {b: runs["previous"] for b, runs in buildings.items()}
-    commits = tuple(sorted({r["provenance"]["commit"][:7] + ("+dirty" if r["provenance"].get("dirty") else "")
-                            for runs in buildings.values() for r in runs.values()}))
+    commits = tuple(sorted({_commit(r["provenance"]) for runs in buildings.values() for r in runs.values()}))
     first = next(iter(continual.values()))
     table = Table({}, commits, _method_config(first, first["provenance"]), (first["config"]["seed"],))
     keys = tuple(k for k in ADAPTED if all(k in r["adapted"] for runs in buildings.values() for r in runs.values()))
